@@ -1,0 +1,5 @@
+import sys
+
+from occtrack.cli import main
+
+sys.exit(main())

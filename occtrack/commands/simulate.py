@@ -1,0 +1,139 @@
+"""``occtrack simulate``, ``occtrack demo`` and ``occtrack scenario-keys``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    sim = subparsers.add_parser(
+        "simulate",
+        help="run scripted MPC simulations of a scenario",
+        description="Run closed-loop simulations (truth, occluding cameras, joint EKF, planner) of a scenario.",
+    )
+    sim.add_argument("scenario", help="scenario file, or a name in ./scenarios (figure8, spiral, random_walk)")
+    _add_run_options(sim)
+    sim.set_defaults(handler=run_simulate)
+
+    demo = subparsers.add_parser("demo", help="a short run of the default scenario, with figures")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    demo.add_argument("--method", default=None, help="planner (default: the scenario's)")
+    demo.add_argument("--steps", type=int, default=150, help="number of steps (default 150)")
+    demo.set_defaults(handler=run_demo)
+
+    keys = subparsers.add_parser("scenario-keys", help="list every scenario key with its unit and default")
+    keys.add_argument("--markdown", action="store_true", help="print docs/scenarios.md")
+    keys.set_defaults(handler=run_scenario_keys)
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--method", default=None, help="planner name (default: the scenario's planner.method)")
+    parser.add_argument("--runs", type=int, default=1, help="number of runs; run k uses seed S + k (default 1)")
+    parser.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+    parser.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>_<method>)")
+    parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from occtrack.errors import InputError
+    from occtrack.scenario import load_scenario
+
+    if args.runs < 1:
+        raise InputError(f"--runs: must be >= 1, got {args.runs}")
+    if args.steps is not None and args.steps < 1:
+        raise InputError(f"--steps: must be >= 1, got {args.steps}")
+    scenario = load_scenario(args.scenario)
+    method = args.method or scenario.planner.method
+    out = args.out or Path("runs") / f"{scenario.name}_{method}"
+    summary = simulate_runs(scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet)
+    print(
+        f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
+        f"(std {summary['mean_error_m_std']:.4f}), max error {summary['max_error_m']:.4f} m "
+        f"(std {summary['max_error_m_std']:.4f}), step {summary['step_ms_median']:.2f} ms; wrote {out}/summary.json"
+    )
+    return 0
+
+
+def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path, plot: bool, quiet: bool = False) -> dict:
+    """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``."""
+    from tqdm import tqdm
+
+    from occtrack.metrics import run_metrics, summarize
+    from occtrack.models import TeamModel
+    from occtrack.sim.run import planner_rng, simulate
+    from occtrack.sim.runlog import write_run_csv, write_summary
+    from solvers import make_planner
+
+    model = TeamModel.from_scenario(scenario)
+    make_planner(method, scenario, model, planner_rng(seed))  # reject an unknown name before any work
+    steps = scenario.steps if steps is None else steps
+    out.mkdir(parents=True, exist_ok=True)
+    logs, per_run = [], []
+    with tqdm(total=runs * steps, desc=f"{scenario.name}/{method}", unit="step", disable=quiet, file=sys.stderr) as bar:
+        for k in range(runs):
+            run_seed = seed + k
+            planner = make_planner(method, scenario, model, planner_rng(run_seed))
+            log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
+            write_run_csv(log, out / f"run_{run_seed}.csv")
+            metrics = run_metrics(log)
+            per_run.append(metrics)
+            logs.append(log)
+            bar.write(
+                f"run {k} seed {run_seed}: mean error {metrics['mean_error_m']:.4f} m, max error "
+                f"{metrics['max_error_m']:.4f} m, mean tr(Sigma_target) {metrics['mean_target_cov_trace']:.3g} m^2, "
+                f"step {metrics['step_ms_median']:.2f} ms"
+            )
+    summary = {"scenario": scenario.name, "method": method, "runs": per_run, **summarize(per_run)}
+    if plot:
+        from occtrack.plots import plot_time_series, plot_top_view
+
+        figures = [str(plot_top_view(logs[0], scenario, out / f"top_view_{logs[0].seed}.png"))]
+        figures.append(str(plot_time_series(logs, out / "error_and_covariance.png", f"{scenario.name} / {method}")))
+        summary["figures"] = figures
+    write_summary(out / "summary.json", summary)
+    return summary
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    import json
+
+    from occtrack.scenario import load_scenario
+
+    scenario = load_scenario("figure8")
+    method = args.method or scenario.planner.method
+    summary = simulate_runs(scenario, method, 1, 0, args.steps, args.out, plot=True)
+    print(json.dumps({k: v for k, v in summary.items() if k != "runs"}, indent=2))
+    print(f"figures: {', '.join(summary['figures'])}")
+    return 0
+
+
+def run_scenario_keys(args: argparse.Namespace) -> int:
+    from occtrack.scenario import scenario_keys
+
+    rows = scenario_keys()
+    if args.markdown:
+        print(scenario_keys_markdown(rows), end="")
+        return 0
+    width = max(len(r[0]) for r in rows)
+    for key, default, unit, doc in rows:
+        print(f"{key:<{width}}  {default:<12} {unit:<8} {doc}")
+    return 0
+
+
+def scenario_keys_markdown(rows) -> str:
+    lines = [
+        "# Scenario keys",
+        "",
+        "Generated by `occtrack scenario-keys --markdown` from the settings classes of",
+        "`occtrack/scenario.py`. Every key is optional; unknown keys and out-of-range values are",
+        "rejected with an error that names the key. The `trajectory` table takes the keys of its `kind`.",
+        "",
+        "| key | default | unit | meaning |",
+        "| --- | --- | --- | --- |",
+    ]
+    lines += [f"| `{key}` | `{default}` | {unit} | {doc} |" for key, default, unit, doc in rows]
+    return "\n".join(lines) + "\n"

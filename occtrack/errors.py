@@ -1,0 +1,5 @@
+"""Errors that occtrack reports to users without a traceback."""
+
+
+class InputError(ValueError):
+    """Bad user input (a file, an option, a field): the message names the field and the problem."""

@@ -1,0 +1,45 @@
+"""Tracking metrics of the planner experiments (paper Table I) and their summaries over runs."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+
+def run_metrics(log) -> dict:
+    """Per-run figures: planar tracking error (mean, max), mean target covariance trace, step time."""
+    errors = log.errors
+    return {
+        "seed": int(log.seed),
+        "steps": int(log.steps),
+        "mean_error_m": float(errors.mean()) if errors.size else math.nan,
+        "max_error_m": float(errors.max()) if errors.size else math.nan,
+        "mean_target_cov_trace": float(log.cov_traces[1:].mean()) if errors.size else math.nan,
+        "step_ms_median": float(np.median(log.solve_ms)) if errors.size else math.nan,
+        "visible_fraction_target": float(log.visible[:, log_target_columns(log)].any(axis=1).mean()) if errors.size else math.nan,
+    }
+
+
+def log_target_columns(log) -> np.ndarray:
+    """Indices of the measurements of the target (the last ``n + 1`` of the fusion order)."""
+    n = log.quads_true.shape[1]
+    return np.arange(log.visible.shape[1] - (n + 1), log.visible.shape[1])
+
+
+def summarize(runs: Sequence[dict]) -> dict:
+    """Over-run summary: means and standard deviations of the per-run figures (paper Table I)."""
+
+    def stat(key: str, fn) -> float:
+        values = np.array([r[key] for r in runs], dtype=float)
+        return float(fn(values)) if values.size else math.nan
+
+    return {
+        "mean_error_m": stat("mean_error_m", np.mean),
+        "mean_error_m_std": stat("mean_error_m", np.std),
+        "max_error_m": stat("max_error_m", np.mean),
+        "max_error_m_std": stat("max_error_m", np.std),
+        "mean_target_cov_trace": stat("mean_target_cov_trace", np.mean),
+        "step_ms_median": stat("step_ms_median", np.median),
+    }

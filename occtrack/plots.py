@@ -1,0 +1,110 @@
+"""Figures of simulation runs: top views with covariance ellipses and camera footprints, and
+tracking error and target covariance over time (with 95 % bands over runs, as paper Figs. 4-8)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+#: Ellipses are drawn at this many standard deviations (a 2-D 95 % region is 2.45 sigma).
+ELLIPSE_SIGMA = 2.0
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _ellipse(ax, centre, cov2, sigma, **style) -> None:
+    from matplotlib.patches import Ellipse
+
+    values, vectors = np.linalg.eigh(cov2)
+    values = np.clip(values, 0.0, None)
+    angle = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1]))
+    width, height = 2 * sigma * np.sqrt(values[1]), 2 * sigma * np.sqrt(values[0])
+    ax.add_patch(Ellipse(centre, width, height, angle=angle, fill=False, **style))
+
+
+def _footprint(ax, camera, depth, view, **style) -> None:
+    from matplotlib.patches import Rectangle
+
+    from occtrack.geometry.view import footprint_half_widths
+
+    hx, hy = footprint_half_widths(view, depth)
+    ax.add_patch(Rectangle((camera[0] - hx, camera[1] - hy), 2 * hx, 2 * hy, fill=False, **style))
+
+
+def plot_top_view(log, scenario, path: Path, instants: int = 4) -> Path:
+    """Top view of a run: true and estimated target paths, quadrotor paths, target covariance
+    ellipses (:data:`ELLIPSE_SIGMA` sigma, magnified x10 to be visible) and, at a few instants,
+    each quadrotor's camera footprint on the ground and the global camera's at the quadrotors'
+    mean altitude."""
+    from occtrack.geometry.view import ViewGeometry
+
+    plt = _pyplot()
+    view = ViewGeometry.from_camera(scenario.camera)
+    fig, ax = plt.subplots(figsize=(7, 6.5))
+    ax.plot(log.target_true[:, 0], log.target_true[:, 1], "k-", lw=1.5, label="target (true)")
+    ax.plot(log.target_est[:, 0], log.target_est[:, 1], "C3--", lw=1, label="target (estimate)")
+    n = log.quads_true.shape[1]
+    for i in range(n):
+        ax.plot(log.quads_true[:, i, 0], log.quads_true[:, i, 1], f"C{i % 10}-", lw=0.7, alpha=0.6, label=f"q{i} (true)")
+    picks = np.linspace(0, log.steps, instants + 1, dtype=int)[1:]
+    gcam = scenario.global_camera.position
+    for k in picks:
+        _ellipse(ax, log.target_est[k, :2], 100.0 * log.target_pos_cov[k], ELLIPSE_SIGMA, color="C3", lw=1)
+        for i in range(n):
+            q = log.quads_true[k, i]
+            ax.plot(q[0], q[1], f"C{i % 10}o", ms=4)
+            _footprint(ax, q, q[2], view, color=f"C{i % 10}", lw=0.6, ls=":")
+        _footprint(ax, gcam, gcam[2] - log.quads_true[k, :, 2].mean(), view, color="0.4", lw=0.8, ls="--")
+        ax.annotate(f"t={k * log.dt:.1f}s", log.target_true[k, :2], fontsize=7)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"{scenario.name} / {log.method} / seed {log.seed}: ellipses {ELLIPSE_SIGMA:g} sigma x10,\n"
+        "dotted: quadrotor footprints on the ground, dashed: global camera at mean altitude",
+        fontsize=9,
+    )
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _band(ax, times, series: np.ndarray, label: str, color: str) -> None:
+    mean = series.mean(axis=0)
+    ax.plot(times, mean, color=color, label=label)
+    if len(series) > 1:
+        half = 1.96 * series.std(axis=0, ddof=1) / np.sqrt(len(series))
+        ax.fill_between(times, mean - half, mean + half, color=color, alpha=0.25)
+
+
+def plot_time_series(logs: Sequence, path: Path, title: str = "") -> Path:
+    """Tracking error and trace of the target position covariance over time; with several runs,
+    their mean and a 95 % confidence band of the mean (paper Figs. 4-8)."""
+    plt = _pyplot()
+    times = logs[0].times[1:]
+    errors = np.array([log.errors for log in logs])
+    traces = np.array([log.cov_traces[1:] for log in logs])
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    _band(top, times, errors, "tracking error", "C0")
+    top.set_ylabel("error [m]")
+    _band(bottom, times, traces, "tr(Sigma_target)", "C1")
+    bottom.set_ylabel("trace [m^2]")
+    bottom.set_yscale("log")
+    bottom.set_xlabel("t [s]")
+    runs = f"{len(logs)} run{'s' if len(logs) > 1 else ''}" + (", mean and 95 % CI" if len(logs) > 1 else "")
+    top.set_title(f"{title} ({runs})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,152 @@
+"""Closed-loop simulation: truth, true sensors with occlusions, the joint EKF and a planner (paper Sec. IV).
+
+One step ``k -> k + 1``: the planner sees the belief at ``t_k`` and returns controls; the
+first control is clipped to the bounds and applied to the true quadrotors with motion noise;
+the target moves along its scenario trajectory; the EKF predicts with the same control;
+every camera-body pair that is truly visible (inside the frustum and in no shadow, at the
+true positions) yields a measurement with noise ``R(d_true)``; the EKF fuses them one by one
+with binary availability (Eq. 5, Sec. III-D: "the state estimation EKF step remains as
+defined previously").
+
+Random streams. A run's seed feeds one :class:`numpy.random.SeedSequence` spawned into
+independent generators for the trajectory, the initial estimate, the motion noise, the
+measurement noise and the planner, so that two planners run with the same seed face the
+same target path and the same noise draws wherever their decisions allow.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from occtrack.belief import initial_covariance, predict, update
+from occtrack.models import TeamModel
+from occtrack.scenario import Scenario
+from occtrack.sim.trajectories import target_states
+from occtrack.visibility import true_visibility
+
+
+@dataclass
+class RunLog:
+    """Everything recorded in one run; arrays indexed by time step ``k = 0..steps``."""
+
+    seed: int
+    method: str
+    dt: float
+    target_true: np.ndarray  # (K+1, 4)
+    target_est: np.ndarray  # (K+1, 4)
+    target_pos_cov: np.ndarray  # (K+1, 2, 2)
+    quads_true: np.ndarray  # (K+1, n, 3)
+    quads_est: np.ndarray  # (K+1, n, 3)
+    controls: np.ndarray  # (K, n, 3), applied between k and k+1
+    solve_ms: np.ndarray  # (K,)
+    visible: np.ndarray  # (K, n_measurements) bool, at k+1
+    statuses: list[str] = field(default_factory=list)
+    iterations: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        return len(self.controls)
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.steps + 1) * self.dt
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Planar tracking error of every step after the first (m), paper Table I."""
+        return np.linalg.norm(self.target_est[1:, :2] - self.target_true[1:, :2], axis=1)
+
+    @property
+    def cov_traces(self) -> np.ndarray:
+        return np.trace(self.target_pos_cov, axis1=1, axis2=2)
+
+
+def _streams(seed: int) -> dict[str, np.random.Generator]:
+    names = ("trajectory", "initial", "motion", "measurement", "planner")
+    children = np.random.SeedSequence(seed).spawn(len(names))
+    return {name: np.random.default_rng(child) for name, child in zip(names, children)}
+
+
+def planner_rng(seed: int) -> np.random.Generator:
+    """The generator a planner of run ``seed`` draws from (independent of the truth's)."""
+    return _streams(seed)["planner"]
+
+
+def simulate(
+    scenario: Scenario,
+    planner,
+    seed: int,
+    steps: int | None = None,
+    on_step: Callable[[int], None] | None = None,
+) -> RunLog:
+    """Run ``steps`` (default ``scenario.steps``) closed-loop steps with ``planner``."""
+    steps = scenario.steps if steps is None else steps
+    model = TeamModel.from_scenario(scenario)
+    layout = model.layout
+    n = layout.n_quads
+    rng = _streams(seed)
+
+    target = target_states(scenario.trajectory, steps, scenario.dt, rng["trajectory"])
+    truth = np.zeros(layout.dim)
+    truth[layout.quads] = np.asarray(scenario.quadrotors.start_positions(), dtype=float).reshape(-1)
+    truth[layout.target] = target[0]
+    cov = initial_covariance(model, scenario)
+    mean = truth + rng["initial"].multivariate_normal(np.zeros(layout.dim), cov)
+
+    log = RunLog(
+        seed=seed,
+        method=getattr(planner, "name", type(planner).__name__),
+        dt=scenario.dt,
+        target_true=target.copy(),
+        target_est=np.zeros((steps + 1, 4)),
+        target_pos_cov=np.zeros((steps + 1, 2, 2)),
+        quads_true=np.zeros((steps + 1, n, 3)),
+        quads_est=np.zeros((steps + 1, n, 3)),
+        controls=np.zeros((steps, n, 3)),
+        solve_ms=np.zeros(steps),
+        visible=np.zeros((steps, len(model.measurements)), dtype=bool),
+        iterations=np.zeros(steps, dtype=int),
+    )
+    _record(log, 0, model, truth, mean, cov)
+    planner.reset()
+    motion_std = model.quad_motion_std * model.dt
+    for k in range(steps):
+        t = k * scenario.dt
+        started = time.perf_counter()
+        plan = planner.plan(mean, cov, t)
+        log.solve_ms[k] = (time.perf_counter() - started) * 1e3
+        u = model.clip_controls(plan.first).reshape(-1)
+        log.controls[k] = u.reshape(n, 3)
+        log.statuses.append(plan.stats.status)
+        log.iterations[k] = plan.stats.iterations
+
+        truth[layout.quads] += u * model.dt + rng["motion"].normal(0.0, motion_std, 3 * n)
+        truth[layout.target] = target[k + 1]
+        mean, cov = predict(model, mean, cov, u)
+        visible = true_visibility(model, truth)
+        log.visible[k] = visible
+        for index in np.flatnonzero(visible):
+            measurement = model.measurements[index]
+            variance = model.noise_variance(model.distance_sq(truth, measurement))
+            z = measurement.H @ truth + rng["measurement"].normal(0.0, np.sqrt(variance), 3)
+            mean, cov = update(model, mean, cov, measurement, 1.0, z)
+        _record(log, k + 1, model, truth, mean, cov)
+        if on_step is not None:
+            on_step(k)
+    return log
+
+
+def _record(log: RunLog, k: int, model: TeamModel, truth: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:
+    layout = model.layout
+    log.quads_true[k] = truth[layout.quads].reshape(-1, 3)
+    log.quads_est[k] = mean[layout.quads].reshape(-1, 3)
+    log.target_est[k] = mean[layout.target]
+    p = layout.target_position
+    log.target_pos_cov[k] = cov[p, p]
+
+
+__all__ = ["RunLog", "planner_rng", "simulate"]

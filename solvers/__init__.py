@@ -1,0 +1,41 @@
+"""Planners behind one interface (:class:`solvers.base.Planner`), created by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from occtrack.errors import InputError
+from solvers.base import Plan, Planner, PlanStats
+
+
+def _chain(scenario, model, rng):
+    from solvers.heuristics import ChainFollower
+
+    return ChainFollower(model)
+
+
+def _hover(scenario, model, rng):
+    from solvers.heuristics import Hover
+
+    return Hover(model)
+
+
+#: Planner factories by the name used on the command line and in the services.
+PLANNERS: dict[str, Callable] = {
+    "chain": _chain,
+    "hover": _hover,
+}
+
+
+def make_planner(name: str, scenario, model, rng: np.random.Generator) -> Planner:
+    """The planner called ``name`` for ``scenario``; ``rng`` feeds planners that sample."""
+    try:
+        factory = PLANNERS[name]
+    except KeyError:
+        raise InputError(f"method: unknown planner {name!r} (known: {', '.join(sorted(PLANNERS))})") from None
+    return factory(scenario, model, rng)
+
+
+__all__ = ["PLANNERS", "Plan", "PlanStats", "Planner", "make_planner"]

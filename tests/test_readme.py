@@ -1,0 +1,34 @@
+"""The README's Quick start block and CI stay in step."""
+
+import re
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def quick_start_lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Quick start", 1)[1]
+    block = re.search(r"```[^\n]*\n(.*?)```", section, re.S).group(1)
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def test_quick_start_has_exactly_two_commands():
+    lines = quick_start_lines()
+    assert len(lines) == 2
+    assert "demo" in lines[0] and "pytest" in lines[1]
+
+
+def test_ci_runs_the_readmes_test_command():
+    script = ROOT / ".ci" / "run"
+    awk = re.search(r"cmd=\$\((.*)\)\n", script.read_text()).group(1)
+    extracted = subprocess.run(["bash", "-c", awk], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert extracted.strip() == quick_start_lines()[1]
+
+
+def test_scenario_docs_are_current():
+    from occtrack.commands.simulate import scenario_keys_markdown
+    from occtrack.scenario import scenario_keys
+
+    assert (ROOT / "docs" / "scenarios.md").read_text() == scenario_keys_markdown(scenario_keys())
