@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -191,15 +192,20 @@ def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
     return to_mapping(scenario)
 
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: Where scenario names are looked up, after the current directory's ``scenarios/``: the
+#: source tree's, then the copies a (non-editable) install places under ``share/occtrack``.
+SCENARIO_DIRS = (
+    Path(__file__).resolve().parent.parent / "scenarios",
+    Path(sys.prefix) / "share" / "occtrack" / "scenarios",
+)
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
-    """A scenario file by path, or by name in ``./scenarios/`` or the source tree's ``scenarios/``."""
+    """A scenario file by path, or by name in ``./scenarios/`` or :data:`SCENARIO_DIRS`."""
     candidate = Path(name_or_path)
     searched = [candidate]
     if candidate.suffix != ".toml":
-        searched += [Path.cwd() / "scenarios" / f"{candidate}.toml", SCENARIO_DIR / f"{candidate}.toml"]
+        searched += [directory / f"{candidate}.toml" for directory in (Path.cwd() / "scenarios", *SCENARIO_DIRS)]
     for path in searched:
         if path.is_file():
             return path
