@@ -16,6 +16,7 @@ from occtrack.errors import InputError
 #: Modules that contribute sub-commands, in the order they appear in ``--help``.
 COMMAND_MODULES = (
     "occtrack.commands.simulate",
+    "occtrack.pfuclt.commands",
 )
 
 

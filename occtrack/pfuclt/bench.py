@@ -1,0 +1,50 @@
+"""``occtrack bench pfuclt``: time per iteration and peak memory against the number of robots.
+
+For each N a dataset is generated (fixed seed, occlusions on, the generator's defaults) and
+the estimator runs over it twice: once for time (median over the full Algorithm 1 iterations,
+those with observations) and once under :mod:`tracemalloc` for the peak memory of a short run
+(tracing slows numpy down, so the two are kept apart). A least-squares line is fitted to the
+medians against N.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+
+from occtrack.pfuclt.generator import GeneratorSettings, generate
+from occtrack.pfuclt.runner import make_settings, run_filter
+
+
+def linear_fit(x, y) -> dict:
+    """Slope, intercept and R^2 of the least-squares line y = slope x + intercept."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) < 2:
+        return {"slope": None, "intercept": None, "r2": None}
+    slope, intercept = np.polyfit(x, y, 1)
+    resid = y - (slope * x + intercept)
+    ss_tot = float(((y - y.mean()) ** 2).sum())
+    r2 = 1.0 - float((resid**2).sum()) / ss_tot if ss_tot > 0 else 1.0
+    return {"slope": float(slope), "intercept": float(intercept), "r2": r2}
+
+
+def bench(robots: list[int], particles: int, *, method: str = "pfuclt", duration: float = 20.0, seed: int = 0,
+          memory_duration: float = 2.0) -> dict:
+    rows = []
+    for n in robots:
+        ds = generate(GeneratorSettings(robots=n, duration=duration), np.random.default_rng(seed + n))
+        settings = make_settings(method, particles)
+        res = run_filter(ds, settings, seed)
+        ms = res.seconds[res.updated] * 1e3
+        short = generate(GeneratorSettings(robots=n, duration=memory_duration), np.random.default_rng(seed + n))
+        tracemalloc.start()
+        try:
+            run_filter(short, settings, seed)
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        rows.append({"robots": n, "particles": particles, "iteration_ms_median": float(np.median(ms)),
+                     "peak_mb": peak / 1e6})
+    fit = linear_fit([r["robots"] for r in rows], [r["iteration_ms_median"] for r in rows])
+    return {"method": method, "results": rows, "fit": fit}

@@ -1,0 +1,106 @@
+"""Observation log-likelihoods of Eq. 10 (Algorithm 1 lines 13, 20 and 22).
+
+Observations are positions in the observing robot's frame: a landmark (x, y) with a full 2x2
+covariance, the object (x, y, z) with diagonal variances (z is height above the ground, so it
+does not depend on the robot's pose). Likelihoods are Gaussian and kept as logarithms without
+their normalising constants: these are equal for every sub-particle of one observation and
+cancel in the sorting, the argmax of line 20 and the normalisation of line 25.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def landmark_loglik(robots: np.ndarray, robot_idx: np.ndarray, lm_xy: np.ndarray, z: np.ndarray,
+                    cov: np.ndarray) -> np.ndarray:
+    """Line 13: ``log w^{[m], r_n} = sum_l log p(z^{r_n, l} | x^{[m], r_n}, L_map)``.
+
+    ``robots`` (M, N, 3) robot sub-particles; for K landmark observations: ``robot_idx`` (K,)
+    robot index n of the observer, ``lm_xy`` (K, 2) the landmark's map position, ``z`` (K, 2)
+    the measured position in the robot frame, ``cov`` (K, 3) = (var_x, var_y, cov_xy).
+    Returns (M, N); robots without observations get 0 (a neutral weight).
+    """
+    M, N, _ = robots.shape
+    out = np.zeros((M, N))
+    if len(robot_idx) == 0:
+        return out
+    p = robots[:, robot_idx, :]  # (M, K, 3)
+    rx = lm_xy[:, 0] - p[..., 0]
+    ry = lm_xy[:, 1] - p[..., 1]
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    ex = z[:, 0] - (c * rx + s * ry)  # expected observation is R(theta)^T (l - p)
+    ey = z[:, 1] - (c * ry - s * rx)
+    vx, vy, cxy = cov[:, 0], cov[:, 1], cov[:, 2]
+    det = vx * vy - cxy * cxy
+    maha = (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / det
+    # Summing per robot with a one-hot (K, N) product avoids a Python loop over robots.
+    onehot = np.zeros((len(robot_idx), N))
+    onehot[np.arange(len(robot_idx)), robot_idx] = 1.0
+    return (-0.5 * maha) @ onehot
+
+
+def object_loglik_pairs(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
+                        var: np.ndarray) -> np.ndarray:
+    """Line 22 on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,)."""
+    M = robots.shape[0]
+    out = np.zeros(M)
+    for j, n in enumerate(robot_idx):
+        p = robots[:, n, :]
+        rx, ry = obj[:, 0] - p[:, 0], obj[:, 1] - p[:, 1]
+        c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+        ex = z[j, 0] - (c * rx + s * ry)
+        ey = z[j, 1] - (c * ry - s * rx)
+        ez = z[j, 2] - obj[:, 2]
+        out -= 0.5 * (ex * ex / var[j, 0] + ey * ey / var[j, 1] + ez * ez / var[j, 2])
+    return out
+
+
+def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
+                         var: np.ndarray) -> np.ndarray:
+    """The (M, M) matrix ``LL[m, m'] = sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m'], O})`` (line 20).
+
+    For robot pose (p, theta) and object o, the error in the robot frame is
+    ``e_xy = R^T (q - o_xy)`` with ``q = p + R z_xy`` the object position that robot
+    sub-particle m implies. Hence ``e^T D^-1 e = (q - o)^T A (q - o)`` with
+    ``A = R D^-1 R^T``: a quadratic form in o. Expanding it,
+    ``LL = G F^T`` with object features ``F = [1, ox, oy, ox^2, ox oy, oy^2, oz, oz^2]`` (M, 8)
+    and per-row coefficients ``G`` (M, 8) summed over the observing robots: one (M, 8) x (8, M)
+    product whatever N, and no (M, M, 3) temporaries.
+    """
+    M = robots.shape[0]
+    # Centre coordinates on the object cloud so the expanded form does not lose digits.
+    centre = obj.mean(axis=0)
+    o = obj - centre
+    G = np.zeros((M, 8))
+    for j, n in enumerate(robot_idx):
+        p = robots[:, n, :]
+        c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+        zx, zy, zz = z[j]
+        qx = p[:, 0] + c * zx - s * zy - centre[0]
+        qy = p[:, 1] + s * zx + c * zy - centre[1]
+        ivx, ivy, ivz = 1.0 / var[j, 0], 1.0 / var[j, 1], 1.0 / var[j, 2]
+        a11 = c * c * ivx + s * s * ivy
+        a22 = s * s * ivx + c * c * ivy
+        a12 = c * s * (ivx - ivy)
+        aqx = a11 * qx + a12 * qy
+        aqy = a12 * qx + a22 * qy
+        dz = zz - centre[2]
+        G[:, 0] += qx * aqx + qy * aqy + dz * dz * ivz
+        G[:, 1] -= 2.0 * aqx
+        G[:, 2] -= 2.0 * aqy
+        G[:, 3] += a11
+        G[:, 4] += 2.0 * a12
+        G[:, 5] += a22
+        G[:, 6] -= 2.0 * dz * ivz
+        G[:, 7] += ivz
+    F = np.empty((M, 8))
+    F[:, 0] = 1.0
+    F[:, 1] = o[:, 0]
+    F[:, 2] = o[:, 1]
+    F[:, 3] = o[:, 0] * o[:, 0]
+    F[:, 4] = o[:, 0] * o[:, 1]
+    F[:, 5] = o[:, 1] * o[:, 1]
+    F[:, 6] = o[:, 2]
+    F[:, 7] = o[:, 2] * o[:, 2]
+    return -0.5 * (G @ F.T)
