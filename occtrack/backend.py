@@ -65,8 +65,9 @@ class CasadiOps:
         return self._ca.if_else(condition, if_true, if_false)
 
     def solve(self, a: Any, b: Any) -> Any:
-        # S is 3 x 3 symmetric positive definite: the closed-form inverse keeps SX expressions small.
-        return self._ca.mtimes(self._ca.inv(a), b)
+        if a.shape == (3, 3):  # the innovation covariance: a closed-form inverse keeps SX small
+            return self._ca.mtimes(self._ca.inv(a), b)
+        return self._ca.solve(a, b)
 
     def column(self, items: list[Any]) -> Any:
         return self._ca.vertcat(*items)

@@ -101,6 +101,33 @@ def update_all(
     return mean, cov
 
 
+def update_all_information(model: TeamModel, mean: Any, cov: Any, deltas: Sequence[Any]) -> Any:
+    """Covariance after fusing every measurement with maximum-likelihood observations, in batch.
+
+    With ``z = H mean`` the mean does not move during sequential fusion, so every ``R`` and
+    ``delta`` is evaluated at the same mean and the sequential updates of :func:`update_all`
+    equal one information-form update (the soft-availability update is the Kalman update with
+    noise ``R / delta^2``, Eq. 5c):
+
+        Sigma+ = (Sigma^-1 + Lambda)^-1 = (I + Sigma Lambda)^-1 Sigma,
+        Lambda = sum_m delta_m^2 / r_m  H_m^T H_m.
+
+    One ``dim x dim`` solve instead of a rank-3 update per measurement: the planner's form,
+    about ten times cheaper to differentiate for ten quadrotors. ``I + Sigma Lambda`` has
+    eigenvalues >= 1, so the solve is well conditioned.
+    """
+    ops = ops_for(mean, cov, *deltas)
+    information = 0.0
+    for measurement, delta in zip(model.measurements, deltas):
+        if not ops.symbolic and delta == 0.0:
+            continue
+        weight = delta * delta / model.noise_variance(model.distance_sq(mean, measurement))
+        information = information + weight * ops.constant(measurement.information_pattern)
+    if isinstance(information, float):
+        return cov
+    return _sym(ops.solve(ops.eye(model.layout.dim) + ops.mm(cov, information), cov))
+
+
 def belief_step(
     model: TeamModel,
     mean: Any,

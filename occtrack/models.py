@@ -56,7 +56,7 @@ class StateLayout:
         return slice(0, 3 * self.n_quads)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Measurement:
     """One camera-to-body measurement ``z = H x + r`` (3-D).
 
@@ -67,6 +67,11 @@ class Measurement:
     camera: int
     body: int
     H: np.ndarray
+
+    @cached_property
+    def information_pattern(self) -> np.ndarray:
+        """``H^T H``: with ``R = r I`` the measurement adds ``H^T H / r`` to the information matrix."""
+        return self.H.T @ self.H
 
     @property
     def label(self) -> str:

@@ -22,8 +22,22 @@ def _hover(scenario, model, rng):
     return Hover(model)
 
 
+def _belief_space(name: str, occlusions: bool):
+    def factory(scenario, model, rng):
+        from solvers.mpc import BeliefSpacePlanner
+        from solvers.problem import spec_from_scenario
+
+        spec = spec_from_scenario(scenario, occlusions=occlusions)
+        planner = scenario.planner
+        return BeliefSpacePlanner(name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms)
+
+    return factory
+
+
 #: Planner factories by the name used on the command line and in the services.
 PLANNERS: dict[str, Callable] = {
+    "ours": _belief_space("ours", occlusions=True),
+    "no-occlusion": _belief_space("no-occlusion", occlusions=False),
     "chain": _chain,
     "hover": _hover,
 }

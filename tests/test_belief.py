@@ -4,7 +4,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from occtrack.belief import belief_step, initial_covariance, predict, target_cov_trace, update, update_all
+from occtrack.belief import (
+    belief_step,
+    initial_covariance,
+    predict,
+    target_cov_trace,
+    update,
+    update_all,
+    update_all_information,
+)
 from occtrack.visibility import availabilities
 from tests.conftest import random_spd
 
@@ -141,3 +149,20 @@ def test_update_all_skips_exact_zeros_only(model):
     deltas[0] = 1e-3
     _, P = update_all(model, mean, cov, deltas)
     assert np.trace(P) < np.trace(cov)
+
+
+def test_batch_information_form_equals_sequential_fusion_for_planning(model, scenario):
+    """The planner's one-solve form is the sequential Eq. 5 update with ML observations."""
+    rng = np.random.default_rng(9)
+    dim, n = model.layout.dim, model.layout.n_quads
+    mean = np.zeros(dim)
+    mean[: 3 * n] = np.asarray(scenario.quadrotors.start_positions()).reshape(-1) + rng.normal(0, 0.2, 3 * n)
+    cov = initial_covariance(model, scenario) + random_spd(rng, dim, 1e-3)
+    deltas = rng.uniform(0, 1, len(model.measurements))
+    deltas[[1, 4]] = 0.0
+    _, sequential = update_all(model, mean, cov, deltas, joseph=False)
+    batch = update_all_information(model, mean, cov, deltas)
+    np.testing.assert_allclose(batch, sequential, rtol=1e-8, atol=1e-14)
+    x_sym, P_sym, d_sym = ca.SX.sym("x", dim), ca.SX.sym("P", dim, dim), ca.SX.sym("d", len(deltas))
+    f = ca.Function("f", [x_sym, P_sym, d_sym], [update_all_information(model, x_sym, P_sym, [d_sym[i] for i in range(len(deltas))])])
+    np.testing.assert_allclose(np.asarray(f(mean, cov, deltas)), sequential, rtol=1e-8, atol=1e-14)

@@ -1,0 +1,156 @@
+"""The occlusion-aware belief-space MPC planner of Hausman et al. 2016 (Sec. III-C, III-D).
+
+Every call plans the controls of all quadrotors over the horizon by SQP on the CasADi
+problem of :mod:`solvers.problem`, warm-started from the previous plan shifted by one step
+(and, for the built-in SQP, the previous quasi-Newton matrix shifted the same way); the
+caller executes the first control and plans again (MPC).
+
+Guarantees: the returned controls are finite and inside the bounds. If the cost is not
+finite at the warm start, or the solver fails, the planner returns the best feasible plan it
+has (the warm start, clipped) or, failing that, zero velocity (hover), and says so in
+``status`` (``fallback``). With ``deadline_ms`` > 0, no SQP iteration starts after the budget
+and the best iterate so far is returned with status ``deadline``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solvers.base import Plan, PlanStats
+from solvers.problem import ProblemSpec, planning_problem
+from solvers.sqp import BoxQP, SQPSettings, solve_box_sqp
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """Options of :class:`BeliefSpacePlanner` beyond the scenario's cost and horizon."""
+
+    #: Availability slopes solved in turn, each warm-started from the last (Patil's continuation);
+    #: empty means the scenario's ``planner.availability_slope`` alone.
+    continuation: tuple[float, ...] = ()
+    #: ``"builtin"``: :mod:`solvers.sqp`; ``"casadi"``: CasADi's ``sqpmethod`` with ``qpsol='osqp'``.
+    backend: str = "builtin"
+    sqp: SQPSettings = field(default_factory=SQPSettings)
+    #: Start each MPC step's quasi-Newton matrix from the last one, shifted (True), or afresh
+    #: from the exact Hessian of the control-effort term, 2 gamma I (False).
+    carry_hessian: bool = False
+
+
+class BeliefSpacePlanner:
+    """Plans by minimising the expected target uncertainty (Eq. 6) over the horizon."""
+
+    def __init__(self, name: str, spec: ProblemSpec, max_speed: float, slope: float, deadline_ms: float = 0.0, options: PlannerOptions = PlannerOptions()) -> None:
+        self.name = name
+        self.spec = spec
+        self.problem = planning_problem(spec)
+        self.max_speed = max_speed
+        self.slopes = options.continuation or (slope,)
+        self.deadline_ms = deadline_ms
+        self.options = options
+        size = self.problem.n_controls
+        self.lower, self.upper = -max_speed * np.ones(size), max_speed * np.ones(size)
+        self._block = 3 * spec.model.layout.n_quads
+        if options.backend == "builtin":
+            self._qp = BoxQP(size, options.sqp.qp_tolerance, options.sqp.qp_max_iterations)
+        elif options.backend == "casadi":
+            self._casadi = _casadi_sqp(self.problem, options.sqp)
+        else:
+            raise ValueError(f"backend: unknown {options.backend!r} (builtin, casadi)")
+        self.reset()
+
+    def reset(self) -> None:
+        self._w = np.zeros(self.problem.n_controls)
+        self._hessian = None
+        self._lam_x = np.zeros(self.problem.n_controls)
+
+    def _shift(self, values: np.ndarray) -> np.ndarray:
+        b = self._block
+        return np.concatenate([values[b:], values[-b:]]) if len(values) > b else values.copy()
+
+    def _shift_hessian(self, B: np.ndarray) -> np.ndarray:
+        b, size = self._block, len(B)
+        if size == b:
+            return B
+        shifted = np.empty_like(B)
+        shifted[: size - b, : size - b] = B[b:, b:]
+        shifted[size - b :, :] = 0.0
+        shifted[:, size - b :] = 0.0
+        shifted[size - b :, size - b :] = B[size - b :, size - b :]
+        return shifted
+
+    def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
+        started = time.perf_counter()
+        deadline = started + self.deadline_ms / 1e3 if self.deadline_ms > 0 else None
+        w = np.clip(self._shift(self._w), self.lower, self.upper)
+        if self.options.carry_hessian and self._hessian is not None:
+            hessian = self._shift_hessian(self._hessian)
+        else:
+            hessian = max(2.0 * self.spec.weights.gamma, 1e-6) * np.eye(self.problem.n_controls)
+        iterations = qp_iterations = 0
+        status = "ok"
+        cost = np.nan
+        for slope in self.slopes:
+            p = self.problem.parameters(mean, cov, slope)
+            if self.options.backend == "builtin":
+                result = solve_box_sqp(
+                    lambda x: _numeric(self.problem.cost_and_gradient(x, p)),
+                    w, self.lower, self.upper, self.options.sqp, self._qp, hessian, deadline,
+                )
+                w_next, cost, status, hessian = result.w, result.cost, result.status, result.hessian
+                iterations += result.iterations
+                qp_iterations += result.qp_iterations
+            else:
+                w_next, cost, status, its, self._lam_x = self._solve_casadi(w, p)
+                iterations += its
+            if status == "non_finite" or not np.all(np.isfinite(w_next)):
+                break
+            w = w_next
+            if status == "deadline":
+                break
+        if status == "non_finite" or not np.isfinite(cost):
+            w, status = self._fallback(w, p)
+            cost = float(self.problem.cost(w, p))
+            hessian = None
+        w = np.clip(w, self.lower, self.upper)
+        self._w, self._hessian = w, hessian
+        elapsed = (time.perf_counter() - started) * 1e3
+        return Plan(self.problem.controls(w), PlanStats(status, iterations, qp_iterations, elapsed, float(cost)))
+
+    def _fallback(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, str]:
+        if np.all(np.isfinite(w)) and np.isfinite(float(self.problem.cost(w, p))):
+            return w, "fallback:warm_start"
+        return np.zeros_like(w), "fallback:hover"
+
+    def _solve_casadi(self, w: np.ndarray, p: np.ndarray):
+        solver = self._casadi
+        result = solver(x0=w, p=p, lbx=self.lower, ubx=self.upper, lam_x0=self._lam_x)
+        stats = solver.stats()
+        status = "converged" if stats.get("success") else str(stats.get("return_status", "failed"))
+        return (np.asarray(result["x"]).ravel(), float(result["f"]), status, int(stats.get("iter_count", 0)),
+                np.asarray(result["lam_x"]).ravel())
+
+
+def _numeric(values) -> tuple[float, np.ndarray]:
+    f, g = values
+    return float(f), np.asarray(g).ravel()
+
+
+def _casadi_sqp(problem, settings: SQPSettings):
+    import casadi as ca
+
+    w, p, total = problem.symbols
+    options = {
+        "qpsol": "osqp",
+        "hessian_approximation": "limited-memory",
+        "max_iter": settings.max_iterations,
+        "print_header": False,
+        "print_iteration": False,
+        "print_time": False,
+        "print_status": False,
+        "error_on_fail": False,
+        "qpsol_options": {"osqp": {"verbose": False, "eps_abs": settings.qp_tolerance, "eps_rel": settings.qp_tolerance, "polishing": True}, "error_on_fail": False, "print_problem": False},
+    }
+    return ca.nlpsol("sqp", "sqpmethod", {"x": w, "p": p, "f": total}, options)

@@ -1,0 +1,132 @@
+"""The belief-space planning problem of Hausman et al. 2016 as CasADi functions (Eq. 6, Sec. III-C, III-D).
+
+Decision variables: the velocity controls of all quadrotors over ``h`` steps, stacked step
+by step, ``w = [u_0; ...; u_{h-1}]`` with ``u_k = [u_k^(1); ...; u_k^(n)]`` (m/s).
+Parameters: the current belief (mean and covariance, Eq. 1) and the availability slope.
+
+Belief dynamics (Eq. 5 with maximum-likelihood observations, Sec. III-A): the mean follows
+``f(x, u, 0)``; the covariance is predicted (Eq. 5d) and then updated with every measurement
+(global camera to each quadrotor, each quadrotor to each other and to the target), each
+weighted by its soft availability ``delta`` (Eq. 7) at the predicted mean. ``delta`` comes
+from the occlusion-aware signed distance of :mod:`occtrack.geometry.view`, so moving one
+quadrotor changes, through its shadow, what the others see. The update is the batch
+information form :func:`occtrack.belief.update_all_information`, algebraically equal to the
+estimator's sequential fusion with ML observations.
+
+Cost (Eq. 6): ``sum_{k=1..h} [alpha tr(Sigma_k^targ) + beta c_col(x_k)] + sum_{k=0..h-1}
+gamma |u_k|^2`` with ``c_col(x) = sum_{i<j} max(d_max - |x_j - x_i|^2, 0)``. The terms at
+``k = 0`` of the paper's sum do not depend on the controls and are left out.
+
+Derivatives are exact (CasADi's algorithmic differentiation of the closed-form signed
+distance, which is piecewise smooth: the active piece of the boundary changes at kinks).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from occtrack.belief import predict, target_cov_trace, update_all_information
+from occtrack.models import TeamModel
+from occtrack.visibility import availabilities
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of Eq. 6 (paper Sec. IV: alpha = 1e6, beta = 1e2, gamma = 1)."""
+
+    alpha: float = 1e6
+    beta: float = 1e2
+    gamma: float = 1.0
+    collision_distance_sq: float = 0.5  # m^2, d_max
+
+    @classmethod
+    def from_settings(cls, planner) -> "CostWeights":
+        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq)
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """Everything that fixes the structure of the CasADi functions (hashable, for caching)."""
+
+    model: TeamModel
+    horizon: int
+    weights: CostWeights
+    occlusions: bool = True
+
+
+def collision_cost(quads: list, d_max: float):
+    """``sum_{i<j} max(d_max - |x_j - x_i|^2, 0)`` (Eq. 6)."""
+    total = 0.0
+    for i in range(len(quads)):
+        for j in range(i + 1, len(quads)):
+            gap = quads[j] - quads[i]
+            total = total + ca.fmax(d_max - ca.dot(gap, gap), 0.0)
+    return total
+
+
+class PlanningProblem:
+    """CasADi functions ``cost(w, p)``, ``cost_and_gradient(w, p)`` and ``terms(w, p)``.
+
+    ``p = [mean; vec(cov); slope]`` is built by :meth:`parameters`. ``terms`` returns the
+    target covariance trace after each step, the collision cost and the control effort, for
+    statistics and tests.
+    """
+
+    def __init__(self, spec: ProblemSpec) -> None:
+        self.spec = spec
+        model, h = spec.model, spec.horizon
+        layout = model.layout
+        n, dim = layout.n_quads, layout.dim
+        self.n_controls = 3 * n * h
+        self.n_parameters = dim + dim * dim + 1
+
+        w = ca.SX.sym("w", self.n_controls)
+        p = ca.SX.sym("p", self.n_parameters)
+        mean = p[:dim]
+        cov = ca.reshape(p[dim : dim + dim * dim], dim, dim)
+        slope = p[-1]
+        traces, collision, effort = [], 0.0, 0.0
+        for k in range(h):
+            u = w[3 * n * k : 3 * n * (k + 1)]
+            mean, cov = predict(model, mean, cov, u)
+            deltas = availabilities(model, mean, slope, occlusions=spec.occlusions)
+            cov = update_all_information(model, mean, cov, deltas)
+            traces.append(target_cov_trace(model, cov))
+            quads = [mean[layout.quad(i)] for i in range(n)]
+            collision = collision + collision_cost(quads, spec.weights.collision_distance_sq)
+            effort = effort + ca.dot(u, u)
+        weights = spec.weights
+        total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
+        self.cost = ca.Function("cost", [w, p], [total], ["w", "p"], ["cost"])
+        self.cost_and_gradient = ca.Function(
+            "cost_and_gradient", [w, p], [total, ca.gradient(total, w)], ["w", "p"], ["cost", "gradient"]
+        )
+        self.terms = ca.Function("terms", [w, p], [ca.vertcat(*traces), collision, effort], ["w", "p"], ["traces", "collision", "effort"])
+        self.symbols = (w, p, total)
+
+    def parameters(self, mean: np.ndarray, cov: np.ndarray, slope: float) -> np.ndarray:
+        return np.concatenate([np.asarray(mean, float).ravel(), np.asarray(cov, float).ravel(order="F"), [slope]])
+
+    def controls(self, w: np.ndarray) -> np.ndarray:
+        """``w`` as ``(horizon, n_quads, 3)``."""
+        return np.asarray(w, float).reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
+
+
+@functools.lru_cache(maxsize=16)
+def planning_problem(spec: ProblemSpec) -> PlanningProblem:
+    """The :class:`PlanningProblem` of ``spec``, built once per process (for 10 quadrotors the
+    symbolic construction takes seconds)."""
+    return PlanningProblem(spec)
+
+
+def spec_from_scenario(scenario, horizon: int | None = None, occlusions: bool = True) -> ProblemSpec:
+    return ProblemSpec(
+        model=TeamModel.from_scenario(scenario),
+        horizon=scenario.planner.horizon if horizon is None else horizon,
+        weights=CostWeights.from_settings(scenario.planner),
+        occlusions=occlusions,
+    )

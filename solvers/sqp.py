@@ -1,0 +1,214 @@
+"""A trust-region SQP for box-constrained problems, with OSQP solving the QPs.
+
+The planning problem has only bounds on the controls (paper Sec. IV, ``-1 <= u <= 1``), so
+every iterate is feasible and the merit function is the cost itself. Each iteration solves
+
+    min_d  g^T d + 1/2 d^T B d   s.t.  max(lower - w, -r) <= d <= min(upper - w, r)
+
+with OSQP (set up once, then only its vectors and Hessian values are updated), accepts the
+step when the actual decrease is at least ``improve_ratio`` of the predicted one, and grows or
+shrinks the trust box ``r`` (Patil et al.'s penalty SQP, as in the authors' belief-space
+code; see ``shared/notes/reference-facts.md``). ``B`` is a damped BFGS approximation
+(Powell's damping keeps it positive definite, so each QP is convex): exact Hessians of the
+belief dynamics cost ``O(n_controls)`` gradients each and are indefinite.
+
+Why not CasADi's ``sqpmethod``: this loop honours a wall-clock deadline, keeps the best
+feasible iterate at every moment, carries the quasi-Newton matrix over from one MPC step to
+the next, and returns per-iteration statistics. ``solvers.mpc`` can use either;
+``occtrack bench planner`` compares them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sparse
+
+
+@dataclass(frozen=True)
+class SQPSettings:
+    """Settings of :func:`solve_box_sqp` (controls in m/s)."""
+
+    max_iterations: int = 40
+    #: Stop when the projected gradient's infinity norm is below ``tolerance * (1 + |f|)``.
+    tolerance: float = 1e-7
+    #: Stop when an accepted step decreased the cost by less than this fraction of ``|f|``: the
+    #: cost is only piecewise smooth (the active pieces of the signed distances change), and
+    #: past this point BFGS creeps along kinks for little gain (measured: 1e-5 reaches 0.1 %
+    #: of the 40-iteration cost in a third of the time).
+    cost_tolerance: float = 1e-5
+    trust_radius: float = 1.0
+    trust_shrink: float = 0.3
+    trust_expand: float = 1.5
+    min_trust_radius: float = 1e-3
+    improve_ratio: float = 0.1
+    #: Rescale the initial identity Hessian by y^T y / s^T y after the first step (Nocedal &
+    #: Wright 6.20); only when no initial Hessian is given.
+    rescale_initial: bool = True
+    qp_tolerance: float = 1e-6
+    qp_max_iterations: int = 400
+
+
+@dataclass
+class SQPResult:
+    w: np.ndarray
+    cost: float
+    status: str
+    iterations: int
+    qp_iterations: int
+    evaluations: int
+    hessian: np.ndarray
+
+
+class BoxQP:
+    """OSQP for ``min g^T d + 1/2 d^T B d`` over a box, set up once for dense ``B``."""
+
+    def __init__(self, size: int, tolerance: float, max_iter: int = 400) -> None:
+        self.size = size
+        self._upper = np.triu_indices(size)
+        pattern = sparse.triu(np.ones((size, size)), format="csc")
+        self._order = self._csc_order(pattern)
+        self.solver = osqp.OSQP()
+        self.solver.setup(
+            P=pattern.astype(float),
+            q=np.zeros(size),
+            A=sparse.identity(size, format="csc"),
+            l=-np.ones(size),
+            u=np.ones(size),
+            verbose=False,
+            eps_abs=tolerance,
+            eps_rel=tolerance,
+            polishing=False,  # see _polish; OSQP's own prints to stdout even when not verbose
+            max_iter=max_iter,
+        )
+
+    @staticmethod
+    def _csc_order(pattern) -> tuple[np.ndarray, np.ndarray]:
+        rows = pattern.indices
+        cols = np.repeat(np.arange(pattern.shape[1]), np.diff(pattern.indptr))
+        return rows, cols
+
+    def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
+        rows, cols = self._order
+        self.solver.update(Px=B[rows, cols], q=g, l=lower, u=upper)
+        result = self.solver.solve()
+        # An inexact step (OSQP's iteration limit) is still feasible once clipped to the box, and
+        # the trust-region ratio test judges it like any other; only a non-finite one fails.
+        ok = result.x is not None and bool(np.all(np.isfinite(result.x)))
+        d = self._polish(B, g, np.clip(result.x, lower, upper), lower, upper) if ok else np.zeros(self.size)
+        return d, int(result.info.iter), ok
+
+    @staticmethod
+    def _polish(B: np.ndarray, g: np.ndarray, d: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """Exact solution on OSQP's active set: bounds it reached are fixed, the rest solves
+        ``B_FF d_F = -(g_F + B_FA d_A)``; kept only if it is feasible and no worse."""
+        span = np.maximum(upper - lower, 1e-12)
+        active = (d - lower <= 1e-6 * span) | (upper - d <= 1e-6 * span)
+        free = ~active
+        if not free.any():
+            return d
+        polished = d.copy()
+        polished[active] = np.where(d[active] - lower[active] <= upper[active] - d[active], lower[active], upper[active])
+        rhs = -(g[free] + B[np.ix_(free, active)] @ polished[active])
+        try:
+            polished[free] = np.linalg.solve(B[np.ix_(free, free)], rhs)
+        except np.linalg.LinAlgError:
+            return d
+        if np.any(polished < lower - 1e-12) or np.any(polished > upper + 1e-12):
+            return d
+
+        def model(x: np.ndarray) -> float:
+            return float(g @ x + 0.5 * x @ B @ x)
+
+        return polished if model(polished) <= model(d) else d
+
+
+def _projected_gradient(w: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    return float(np.max(np.abs(w - np.clip(w - g, lower, upper)), initial=0.0))
+
+
+def damped_bfgs(B: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Powell-damped BFGS update; stays symmetric positive definite."""
+    Bs = B @ s
+    sBs = float(s @ Bs)
+    if sBs <= 1e-300:
+        return B
+    sy = float(s @ y)
+    if sy < 0.2 * sBs:
+        theta = 0.8 * sBs / (sBs - sy)
+        y = theta * y + (1.0 - theta) * Bs
+        sy = float(s @ y)
+    return B + np.outer(y, y) / sy - np.outer(Bs, Bs) / sBs
+
+
+def solve_box_sqp(
+    cost_and_gradient,
+    w0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    settings: SQPSettings,
+    qp: BoxQP,
+    hessian: np.ndarray | None = None,
+    deadline: float | None = None,
+) -> SQPResult:
+    """Minimise over ``lower <= w <= upper`` from ``w0``; returns the best feasible iterate.
+
+    ``cost_and_gradient(w) -> (f, g)`` is a numeric callable (a rejected trial point costs a
+    gradient too, but accepted steps, the common case, need it anyway);
+    ``deadline`` is a :func:`time.perf_counter` value after which no new iteration starts.
+    Status: ``converged``, ``small_step`` (trust box collapsed or progress stalled),
+    ``max_iter``, ``deadline``, ``qp_failed`` or ``non_finite`` (cost not finite at ``w0``).
+    """
+    w = np.clip(np.asarray(w0, float), lower, upper)
+    f, g = cost_and_gradient(w)
+    evaluations = 1
+    size = len(w)
+    B = np.eye(size) if hessian is None else hessian.copy()
+    if not (np.isfinite(f) and np.all(np.isfinite(g))):
+        return SQPResult(w, f, "non_finite", 0, 0, evaluations, B)
+    radius = settings.trust_radius
+    qp_iterations = 0
+    status = "max_iter"
+    first_update = hessian is None and settings.rescale_initial
+    iteration = 0
+    for iteration in range(1, settings.max_iterations + 1):
+        if _projected_gradient(w, g, lower, upper) <= settings.tolerance * (1.0 + abs(f)):
+            status, iteration = "converged", iteration - 1
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            status, iteration = "deadline", iteration - 1
+            break
+        d, its, ok = qp.solve(B, g, np.maximum(lower - w, -radius), np.minimum(upper - w, radius))
+        qp_iterations += its
+        if not ok:
+            status = "qp_failed"
+            break
+        predicted = -(g @ d + 0.5 * d @ B @ d)
+        if predicted <= 1e-14 * (1.0 + abs(f)):
+            status = "converged"
+            break
+        w_new = np.clip(w + d, lower, upper)
+        f_new, g_new = cost_and_gradient(w_new)
+        evaluations += 1
+        ratio = (f - f_new) / predicted if np.isfinite(f_new) else -np.inf
+        if ratio >= settings.improve_ratio:
+            s, y = w_new - w, g_new - g
+            if first_update and s @ y > 0:
+                B = (y @ y) / (s @ y) * np.eye(size)  # Nocedal & Wright (6.20) scaling
+                first_update = False
+            B = damped_bfgs(B, s, y)
+            decrease = f - f_new
+            w, f, g = w_new, f_new, g_new
+            radius = max(radius * settings.trust_expand, settings.min_trust_radius) if ratio > 0.75 else radius
+            if decrease <= settings.cost_tolerance * (1.0 + abs(f)):
+                status = "converged"
+                break
+        else:
+            radius *= settings.trust_shrink
+            if radius < settings.min_trust_radius:
+                status = "small_step"
+                break
+    return SQPResult(w, float(f), status, iteration, qp_iterations, evaluations, B)
