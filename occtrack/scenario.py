@@ -139,7 +139,7 @@ TRAJECTORY_KINDS: dict[str, type] = {
 class PlannerSettings:
     """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
 
-    method: str = setting("chain", doc="controller used when simulate gets no --method")
+    method: str = setting("ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)")
     horizon: int = setting(2, unit="steps", doc="planning horizon h", min=1, max=100)
     alpha: float = setting(1e6, unit="1/m^2", doc="weight of tr(Sigma_target)", min=0.0)
     beta: float = setting(1e2, unit="1/m^2", doc="weight of the collision cost", min=0.0)
@@ -147,6 +147,7 @@ class PlannerSettings:
     collision_distance_sq: float = setting(0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0)
     availability_slope: float = setting(20.0, unit="1/m", doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)", min=0.0, exclusive_min=True)
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
+    samples: int = setting(200, doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)", min=1, max=1_000_000)
 
 
 @dataclass(frozen=True)

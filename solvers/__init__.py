@@ -34,10 +34,23 @@ def _belief_space(name: str, occlusions: bool):
     return factory
 
 
+def _sampling(kind: str):
+    def factory(scenario, model, rng):
+        from solvers.problem import spec_from_scenario
+        from solvers.sampling import SamplingPlanner
+
+        planner = scenario.planner
+        return SamplingPlanner(kind, kind, spec_from_scenario(scenario), scenario.quadrotors.max_speed, planner.availability_slope, planner.samples, rng)
+
+    return factory
+
+
 #: Planner factories by the name used on the command line and in the services.
 PLANNERS: dict[str, Callable] = {
     "ours": _belief_space("ours", occlusions=True),
     "no-occlusion": _belief_space("no-occlusion", occlusions=False),
+    "random": _sampling("random"),
+    "lattice": _sampling("lattice"),
     "chain": _chain,
     "hover": _hover,
 }

@@ -94,7 +94,7 @@ class BoxQP:
     def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
         rows, cols = self._order
         self.solver.update(Px=B[rows, cols], q=g, l=lower, u=upper)
-        result = self.solver.solve()
+        result = self.solver.solve(raise_error=False)
         # An inexact step (OSQP's iteration limit) is still feasible once clipped to the box, and
         # the trust-region ratio test judges it like any other; only a non-finite one fails.
         ok = result.x is not None and bool(np.all(np.isfinite(result.x)))

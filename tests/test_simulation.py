@@ -26,7 +26,7 @@ def test_simulate_command_writes_summary_and_csv(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "run 0 seed 5" in printed and "run 1 seed 6" in printed
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["scenario"] == "spiral" and summary["method"] == "chain"
+    assert summary["scenario"] == "spiral" and summary["method"] == "ours"
     assert [r["seed"] for r in summary["runs"]] == [5, 6]
     for run in summary["runs"]:
         assert run["steps"] == 12
