@@ -16,7 +16,10 @@ from occtrack.errors import InputError
 #: Modules that contribute sub-commands, in the order they appear in ``--help``.
 COMMAND_MODULES = (
     "occtrack.commands.simulate",
+    "occtrack.commands.bench",
+    "occtrack.commands.experiment",
     "occtrack.pfuclt.commands",
+    "server.commands",
 )
 
 

@@ -1,0 +1,221 @@
+"""Python client of the planning service (protocol in ``docs/protocol.md``).
+
+    from server.client import PlannerClient
+    from server.schema import PlanRequest
+
+    with PlannerClient("team1", config="tcp/127.0.0.1:7447") as client:
+        reply = client.plan(PlanRequest.from_belief(mean, cov, t, method="chain"), timeout=2.0)
+        u = reply.u                      # (n, 3) m/s, execute now
+
+        with client.stream() as stream:  # pub/sub mode, latest wins
+            stream.put(PlanRequest.from_belief(mean, cov, t))
+            reply = stream.get(timeout=1.0)
+
+The client's session is always closed when the ``with`` block ends (an open session with
+callbacks would keep the interpreter from exiting). Every wait is bounded by a timeout.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from typing import Any
+
+from server.config import DEFAULT_ENDPOINT, ZenohSettings, client_settings, open_session
+from server.schema import ENCODING, PlanReply, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply
+
+
+class ServiceError(RuntimeError):
+    """The service answered with an error reply: ``code`` (see ``docs/protocol.md``) and message."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+        self.message = message
+
+
+class ServiceTimeout(TimeoutError):
+    """No planner service answered in time (none running, unreachable, or too slow)."""
+
+
+def _wait_until(predicate, timeout_s: float, poll_s: float = 0.002) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
+class PlannerClient:
+    """A session talking to the planning service about one team.
+
+    ``config`` is a :class:`~server.config.ZenohSettings`, an endpoint string such as
+    ``"tcp/127.0.0.1:7447"`` (a peer that connects there and listens nowhere), or ``None``
+    for the default endpoint. Opening fails with :class:`ConnectionError` when no peer is
+    reachable within ``connect_timeout`` seconds.
+    """
+
+    def __init__(self, team: str, config: ZenohSettings | str | list[str] | None = None, prefix: str = "occtrack", connect_timeout: float = 5.0) -> None:
+        from server.planner_service import PREFIX_PATTERN, TEAM_PATTERN
+
+        if not TEAM_PATTERN.match(team):
+            raise ValueError(f"team: {team!r} must be letters, digits, '_', '.', '-' (at most 64, no '/')")
+        if not PREFIX_PATTERN.match(prefix):
+            raise ValueError(f"prefix: {prefix!r} must be key chunks separated by '/'")
+        if config is None:
+            config = client_settings(DEFAULT_ENDPOINT, connect_timeout)
+        elif isinstance(config, (str, list, tuple)):
+            config = client_settings(list(config) if not isinstance(config, str) else config, connect_timeout)
+        self.team = team
+        self.prefix = prefix
+        self.plan_key = f"{prefix}/{team}/plan"
+        self._session = open_session(config)
+        self._streams: list[BeliefStream] = []
+        try:
+            self._querier = self._session.declare_querier(self.plan_key)
+        except BaseException:
+            self._session.close()
+            raise
+
+    @property
+    def session(self):
+        return self._session
+
+    def close(self) -> None:
+        for stream in list(self._streams):
+            stream.close()
+        if not self._session.is_closed():
+            self._session.close()
+
+    def __enter__(self) -> "PlannerClient":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def wait_for_service(self, timeout: float = 5.0) -> bool:
+        """Whether a planning service's queryable matches ``plan_key`` within ``timeout`` s."""
+        return _wait_until(lambda: self._querier.matching_status, timeout)
+
+    def alive(self, timeout: float = 1.0) -> bool:
+        """Whether the liveliness token ``<prefix>/<team>/alive/planner`` exists now."""
+        replies = self._session.liveliness().get(f"{self.prefix}/{self.team}/alive/planner", timeout=timeout)
+        return any(reply.ok is not None for reply in replies)
+
+    def plan_raw(self, payload: bytes, timeout: float = 2.0, encoding: str | None = ENCODING, key: str | None = None) -> tuple[bool, bytes]:
+        """Send raw ``payload`` to ``key`` (default ``plan_key``); ``(True, reply)`` or ``(False, error)``."""
+        started = time.monotonic()
+        if not self.wait_for_service(timeout):
+            raise ServiceTimeout(f"{self.plan_key}: no planner service within {timeout:g} s")
+        remaining = max(0.001, timeout - (time.monotonic() - started))
+        options: dict[str, Any] = {"payload": payload, "timeout": remaining}
+        if encoding is not None:
+            options["encoding"] = encoding
+        for reply in self._session.get(key or self.plan_key, **options):
+            if reply.ok is not None:
+                return True, reply.ok.payload.to_bytes()
+            return False, reply.err.payload.to_bytes()
+        raise ServiceTimeout(f"{self.plan_key}: no reply within {timeout:g} s")
+
+    def plan(self, belief: PlanRequest, timeout: float = 2.0) -> PlanReply:
+        """Plan on ``belief``; raises :class:`ServiceError` on an error reply,
+        :class:`ServiceTimeout` when nothing answers within ``timeout`` s."""
+        ok, payload = self.plan_raw(belief.encode(), timeout)
+        if not ok:
+            error = decode_error_reply(payload)
+            raise ServiceError(error.error, error.message)
+        try:
+            return decode_plan_reply(payload)
+        except SchemaError as exc:
+            raise ServiceError("internal", f"the service's reply breaks the protocol: {exc}") from None
+
+    def stream(self, keep: int = 1) -> "BeliefStream":
+        """Pub/sub mode: put beliefs on ``<prefix>/<team>/belief``, receive ``cmd`` replies."""
+        stream = BeliefStream(self, keep)
+        self._streams.append(stream)
+        return stream
+
+
+class BeliefStream:
+    """Beliefs out, commands in. Keeps the ``keep`` newest replies (1: latest wins)."""
+
+    def __init__(self, client: PlannerClient, keep: int = 1) -> None:
+        import zenoh
+
+        if keep < 1:
+            raise ValueError(f"keep: must be >= 1, got {keep}")
+        self._client = client
+        session = client.session
+        base = f"{client.prefix}/{client.team}"
+        self._replies: collections.deque[PlanReply] = collections.deque(maxlen=keep)
+        self.errors: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
+        self.received = 0
+        self._cond = threading.Condition()
+        self._entities: list[Any] = []
+        try:
+            self._publisher = session.declare_publisher(
+                f"{base}/belief",
+                encoding=ENCODING,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+                express=True,
+            )
+            self._entities.append(self._publisher)
+            self._entities.append(session.declare_subscriber(f"{base}/cmd", self._on_cmd))
+            self._entities.append(session.declare_subscriber(f"{base}/error", self._on_error))
+        except BaseException:
+            self.close()
+            raise
+
+    def _on_cmd(self, sample) -> None:
+        try:
+            reply = decode_plan_reply(sample.payload.to_bytes())
+        except SchemaError as exc:
+            self.errors.append(("internal", f"bad cmd message: {exc}"))
+            return
+        with self._cond:
+            self._replies.append(reply)
+            self.received += 1
+            self._cond.notify_all()
+
+    def _on_error(self, sample) -> None:
+        error = decode_error_reply(sample.payload.to_bytes())
+        with self._cond:
+            self.errors.append((error.error, error.message))
+            self._cond.notify_all()
+
+    def wait_ready(self, timeout: float = 5.0) -> bool:
+        """Whether the service subscribes to this team's beliefs within ``timeout`` s."""
+        return _wait_until(lambda: self._publisher.matching_status, timeout)
+
+    def put(self, belief: PlanRequest | bytes) -> None:
+        self._publisher.put(belief if isinstance(belief, (bytes, bytearray)) else belief.encode())
+
+    def get(self, timeout: float = 1.0) -> PlanReply | None:
+        """The oldest kept reply not yet returned, waiting up to ``timeout`` s; ``None`` if none."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not self._replies:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+            return self._replies.popleft()
+
+    def close(self) -> None:
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+        if self in self._client._streams:
+            self._client._streams.remove(self)
+
+    def __enter__(self) -> "BeliefStream":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

@@ -1,0 +1,52 @@
+"""Helpers for tests and examples of the services: free loopback ports, a service running in
+this process, and a sample belief. Everything here is bounded in time and closes what it opens."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from collections.abc import Iterator
+
+import numpy as np
+
+from server.config import service_settings
+from server.planner_service import PlannerService, ServiceSettings
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def loopback_endpoint(port: int | None = None) -> str:
+    return f"tcp/127.0.0.1:{port or free_port()}"
+
+
+@contextlib.contextmanager
+def running_service(settings: ServiceSettings = ServiceSettings(), endpoint: str | None = None) -> Iterator[tuple[PlannerService, str]]:
+    """A :class:`PlannerService` listening on a free loopback port; closed on exit."""
+    endpoint = endpoint or loopback_endpoint()
+    service = PlannerService(service_settings(None, [endpoint]), settings)
+    service.start()
+    try:
+        yield service, endpoint
+    finally:
+        service.close()
+
+
+def sample_belief(n_quads: int = 3, seed: int = 0, target=(0.5, 0.2, 0.1, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """A joint mean (the scenario's start positions, a moving target) and a random SPD covariance."""
+    from occtrack.belief import initial_covariance
+    from occtrack.models import TeamModel
+    from occtrack.scenario import QuadrotorSettings, Scenario
+
+    scenario = Scenario(quadrotors=QuadrotorSettings(count=n_quads))
+    model = TeamModel.from_scenario(scenario)
+    rng = np.random.default_rng(seed)
+    mean = np.concatenate([np.asarray(scenario.quadrotors.start_positions()).reshape(-1), np.asarray(target, dtype=float)])
+    mean[: 3 * n_quads] += rng.normal(scale=0.05, size=3 * n_quads)
+    root = rng.normal(scale=0.01, size=(model.layout.dim, model.layout.dim))
+    cov = initial_covariance(model, scenario) + root @ root.T
+    return mean, 0.5 * (cov + cov.T)
