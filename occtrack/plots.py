@@ -108,3 +108,26 @@ def plot_time_series(logs: Sequence, path: Path, title: str = "") -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_comparison(groups: dict, path: Path, title: str = "") -> Path:
+    """Tracking error (top) and trace of the target covariance (bottom) over time, one line per
+    group of runs with its 95 % confidence band (as paper Figs. 4-8 compare methods)."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for index, (label, logs) in enumerate(groups.items()):
+        color = f"C{index % 10}"
+        times = logs[0].times[1:]
+        _band(top, times, np.array([log.errors for log in logs]), label, color)
+        _band(bottom, times, np.array([log.cov_traces[1:] for log in logs]), label, color)
+    top.set_ylabel("tracking error [m]")
+    bottom.set_ylabel("tr(Sigma_target) [m^2]")
+    bottom.set_yscale("log")
+    bottom.set_xlabel("t [s]")
+    runs = len(next(iter(groups.values())))
+    top.set_title(f"{title} (mean and 95 % CI over {runs} runs)", fontsize=9)
+    top.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

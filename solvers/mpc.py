@@ -151,6 +151,6 @@ def _casadi_sqp(problem, settings: SQPSettings):
         "print_time": False,
         "print_status": False,
         "error_on_fail": False,
-        "qpsol_options": {"osqp": {"verbose": False, "eps_abs": settings.qp_tolerance, "eps_rel": settings.qp_tolerance, "polishing": True}, "error_on_fail": False, "print_problem": False},
+        "qpsol_options": {"osqp": {"verbose": False, "eps_abs": settings.qp_tolerance, "eps_rel": settings.qp_tolerance, "polishing": False}, "error_on_fail": False, "print_problem": False},
     }
     return ca.nlpsol("sqp", "sqpmethod", {"x": w, "p": p, "f": total}, options)

@@ -1,0 +1,58 @@
+"""``occtrack experiment NAME``: the papers' experiments, each writing JSON, Markdown and figures.
+
+This module owns the ``experiment`` parent command and defines the planner experiments of
+Hausman et al. 2016 (``table1``, ``fig4``, ``fig6``, ``fig7``); other modules
+(``occtrack.pfuclt.commands``) attach theirs to the same sub-parser list.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+PLANNER_EXPERIMENTS = {
+    "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk} x {ours, no-occlusion, random, lattice}",
+    "fig4": "Fig. 4: planning horizons 2, 5, 10 (figure eight)",
+    "fig6": "Fig. 6: 1, 3 and 5 quadrotors (figure eight)",
+    "fig7": "Fig. 7: with and without occlusion reasoning on the three trajectories",
+}
+
+
+def register(subparsers) -> None:
+    parent = subparsers.add_parser("experiment", help="the papers' experiments (JSON, Markdown, figures)")
+    parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
+    names = parent.add_subparsers(dest="experiment", metavar="NAME")
+    for name, description in PLANNER_EXPERIMENTS.items():
+        sub = names.add_parser(name, help=description, description=description)
+        sub.add_argument("--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)")
+        sub.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+        sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
+        sub.add_argument("--out", type=Path, default=Path("runs") / name, help=f"output folder (default runs/{name})")
+        sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+        sub.add_argument("--quiet", action="store_true", help="no progress bar")
+        if name == "table1":
+            sub.add_argument("--samples", type=int, default=None, help="candidates of the sampling planners (default: calibrated to the SQP's step time)")
+            sub.add_argument("--methods", default="ours,no-occlusion,random,lattice", help="comma-separated planners")
+        sub.set_defaults(handler=run_experiment, experiment_name=name)
+
+
+def run_experiment(args: argparse.Namespace) -> int:
+    from occtrack.errors import InputError
+    from occtrack.experiments.planner_paper import EXPERIMENTS, ExperimentOptions
+
+    if args.runs < 1 or args.workers < 1 or (args.steps is not None and args.steps < 1):
+        raise InputError("--runs, --workers and --steps: must be >= 1")
+    options = ExperimentOptions(runs=args.runs, seed=args.seed, steps=args.steps, workers=args.workers, samples=getattr(args, "samples", None), quiet=args.quiet)
+    kwargs = {}
+    if args.experiment_name == "table1":
+        from solvers import PLANNERS
+
+        methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+        unknown = [m for m in methods if m not in PLANNERS]
+        if unknown or not methods:
+            raise InputError(f"--methods: unknown planner(s) {unknown} (known: {', '.join(sorted(PLANNERS))})")
+        kwargs["methods"] = methods
+    payload = EXPERIMENTS[args.experiment_name](args.out, options, **kwargs)
+    print((args.out / f"{args.experiment_name}.md").read_text())
+    print(f"wrote {args.out}/{args.experiment_name}.json, {args.experiment_name}.md and {len(payload['figures'])} figures")
+    return 0

@@ -1,0 +1,198 @@
+"""The planner experiments of Hausman et al. 2016, Sec. IV-A: Table I and Figs. 4, 6 and 7.
+
+Each experiment runs a grid of seeded closed-loop simulations (run ``k`` of a cell uses
+seed ``seed + k``) and writes ``DIR/<name>.json`` (per cell: per-run metrics and the
+over-run summary), ``DIR/<name>.md`` (a table; for Table I beside the paper's values and
+relative factors) and figures: error and target covariance over time with 95 % bands per
+method, and the top view of run 0 of each cell.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from occtrack.experiments.paper_values import TABLE1
+from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_samples
+from occtrack.metrics import run_metrics, summarize
+from occtrack.scenario import load_scenario, scenario_from_mapping, scenario_to_mapping
+
+TRAJECTORIES = ("figure8", "spiral", "random_walk")
+TABLE1_METHODS = ("ours", "no-occlusion", "random", "lattice")
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    runs: int = 10
+    seed: int = 0
+    steps: int | None = None
+    workers: int = 2
+    samples: int | None = None  # None: calibrated to the SQP's step time
+    quiet: bool = False
+
+
+def _grid(groups: dict[str, tuple], options: ExperimentOptions) -> dict[str, list]:
+    """``groups``: label -> (scenario, method). Returns label -> list of run logs."""
+    from tqdm import tqdm
+
+    cells = [Cell(label, scenario, method, options.seed + k, options.steps) for label, (scenario, method) in groups.items() for k in range(options.runs)]
+    with tqdm(total=len(cells), unit="run", disable=options.quiet, file=sys.stderr) as bar:
+        def done(cell, log):
+            metrics = run_metrics(log)
+            bar.write(f"{cell.label} seed {cell.seed}: mean error {metrics['mean_error_m']:.4f} m, max {metrics['max_error_m']:.4f} m")
+            bar.update()
+
+        logs = run_grid(cells, options.workers, done)
+    grouped: dict[str, list] = {label: [] for label in groups}
+    for cell, log in zip(cells, logs):
+        grouped[cell.label].append(log)
+    return grouped
+
+
+def _summaries(grouped: dict[str, list]) -> dict[str, dict]:
+    result = {}
+    for label, logs in grouped.items():
+        runs = [run_metrics(log) for log in logs]
+        result[label] = {"runs": runs, **summarize(runs)}
+    return result
+
+
+def _write(out: Path, name: str, payload: dict, markdown: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(payload, indent=2, allow_nan=True) + "\n")
+    (out / f"{name}.md").write_text(markdown)
+
+
+def _figures(out: Path, name: str, grouped: dict[str, list], scenarios: dict, panels: dict[str, list[str]]) -> list[str]:
+    from occtrack.plots import plot_comparison, plot_top_view
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for panel, labels in panels.items():
+        path = out / f"{name}_{panel}.png"
+        plot_comparison({label: grouped[label] for label in labels}, path, f"{name}: {panel}")
+        paths.append(str(path))
+    for label, logs in grouped.items():
+        path = out / f"{name}_top_{label.replace('/', '_')}.png"
+        plot_top_view(logs[0], scenarios[label], path)
+        paths.append(str(path))
+    return paths
+
+
+def _fmt(mean: float, std: float) -> str:
+    return f"{mean:.2g} ± {std:.2g}"
+
+
+def _relative(values: dict[str, float]) -> dict[str, float]:
+    """The paper's relative factors: the worst method's value over each method's value."""
+    worst = max(values.values())
+    return {k: (worst / v if v > 0 else math.inf) for k, v in values.items()}
+
+
+def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajectories=TRAJECTORIES) -> dict:
+    """Table I: 3 quadrotors x trajectories x methods, mean and max tracking error over runs."""
+    scenarios = {name: load_scenario(name) for name in trajectories}
+    samples = options.samples
+    sqp_ms = None
+    if samples is None and any(m in ("random", "lattice") for m in methods):
+        samples, sqp_ms = calibrate_samples(scenarios[trajectories[0]])
+    groups, labelled = {}, {}
+    for trajectory, scenario in scenarios.items():
+        if samples is not None:
+            scenario = with_samples(scenario, samples)
+        for method in methods:
+            label = f"{trajectory}/{method}"
+            groups[label] = (scenario, method)
+            labelled[label] = scenario
+    grouped = _grid(groups, options)
+    summary = _summaries(grouped)
+    lines = [
+        "# Table I: 3 quadrotors, tracking error (m), mean ± std over runs",
+        "",
+        f"{options.runs} runs per cell, seeds {options.seed}..{options.seed + options.runs - 1}; sampling planners use K = {samples} candidates"
+        + (f" (calibrated to the SQP's median step of {sqp_ms:.1f} ms)" if sqp_ms else "") + ".",
+        "Relative factors as in the paper: the worst method's value over each method's value.",
+        "",
+        "| trajectory | metric | " + " | ".join(methods) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in methods) + " |",
+    ]
+    for trajectory in trajectories:
+        for metric, key in (("avg. max tracking error", "max_error_m"), ("avg. tracking error", "mean_error_m")):
+            ours = {m: summary[f"{trajectory}/{m}"][key] for m in methods}
+            stds = {m: summary[f"{trajectory}/{m}"][key + "_std"] for m in methods}
+            paper_key = "max" if key == "max_error_m" else "mean"
+            paper = {m: TABLE1[trajectory][m][paper_key] for m in methods if m in TABLE1[trajectory]}
+            rel, paper_rel = _relative(ours), _relative({m: v[0] for m, v in paper.items()})
+            lines.append(f"| {trajectory} | {metric} (occtrack) | " + " | ".join(_fmt(ours[m], stds[m]) for m in methods) + " |")
+            lines.append(f"| {trajectory} | {metric} (paper) | " + " | ".join(_fmt(*paper[m]) if m in paper else "n/a" for m in methods) + " |")
+            lines.append(f"| {trajectory} | rel. (occtrack) | " + " | ".join(f"{rel[m]:.3g}x" for m in methods) + " |")
+            lines.append(f"| {trajectory} | rel. (paper) | " + " | ".join(f"{paper_rel[m]:.3g}x" if m in paper_rel else "n/a" for m in methods) + " |")
+    figures = _figures(out, "table1", grouped, labelled, {t: [f"{t}/{m}" for m in methods] for t in trajectories})
+    payload = {"experiment": "table1", "samples": samples, "sqp_ms_calibration": sqp_ms, "cells": summary, "paper": TABLE1, "figures": figures}
+    _write(out, "table1", payload, "\n".join(lines) + "\n")
+    return payload
+
+
+def _simple_table(title: str, summary: dict) -> str:
+    lines = [f"# {title}", "", "| cell | mean error (m) | max error (m) | mean tr(Sigma_target) (m^2) | step (ms) |", "| --- | --- | --- | --- | --- |"]
+    for label, cell in summary.items():
+        lines.append(f"| {label} | {_fmt(cell['mean_error_m'], cell['mean_error_m_std'])} | {_fmt(cell['max_error_m'], cell['max_error_m_std'])} | {cell['mean_target_cov_trace']:.3g} | {cell['step_ms_median']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _variants(name: str, base: str, variants: dict[str, dict], method: str, out: Path, options: ExperimentOptions, title: str) -> dict:
+    base_mapping = scenario_to_mapping(load_scenario(base))
+    groups, labelled = {}, {}
+    for label, change in variants.items():
+        mapping = _merge(base_mapping, change)
+        scenario = scenario_from_mapping(mapping)
+        groups[label] = (scenario, method)
+        labelled[label] = scenario
+    grouped = _grid(groups, options)
+    summary = _summaries(grouped)
+    figures = _figures(out, name, grouped, labelled, {"all": list(variants)})
+    payload = {"experiment": name, "method": method, "cells": summary, "figures": figures}
+    _write(out, name, payload, _simple_table(title, summary))
+    return payload
+
+
+def _merge(base: dict, change: dict) -> dict:
+    merged = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for key, value in change.items():
+        if isinstance(value, dict):
+            merged[key] = {**merged.get(key, {}), **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def fig4(out: Path, options: ExperimentOptions, horizons=(2, 5, 10)) -> dict:
+    """Fig. 4: horizons 2, 5 and 10 on the figure eight with 3 quadrotors."""
+    variants = {f"h={h}": {"planner": {"horizon": h}} for h in horizons}
+    return _variants("fig4", "figure8", variants, "ours", out, options, "Fig. 4: time horizons, figure eight, 3 quadrotors")
+
+
+def fig6(out: Path, options: ExperimentOptions, teams=(1, 3, 5)) -> dict:
+    """Fig. 6: 1, 3 and 5 quadrotors on the figure eight (default start layout)."""
+    variants = {f"n={n}": {"quadrotors": {"count": n, "initial_positions": []}} for n in teams}
+    return _variants("fig6", "figure8", variants, "ours", out, options, "Fig. 6: number of quadrotors, figure eight")
+
+
+def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> dict:
+    """Fig. 7: with and without occlusion reasoning on the three trajectories."""
+    scenarios = {name: load_scenario(name) for name in trajectories}
+    groups = {f"{t}/{m}": (scenarios[t], m) for t in trajectories for m in ("no-occlusion", "ours")}
+    grouped = _grid(groups, options)
+    summary = _summaries(grouped)
+    figures = _figures(out, "fig7", grouped, {label: scenarios[label.split("/")[0]] for label in groups}, {t: [f"{t}/no-occlusion", f"{t}/ours"] for t in trajectories})
+    payload = {"experiment": "fig7", "cells": summary, "figures": figures}
+    _write(out, "fig7", payload, _simple_table("Fig. 7: with and without occlusion reasoning, 3 quadrotors", summary))
+    return payload
+
+
+EXPERIMENTS = {"table1": table1, "fig4": fig4, "fig6": fig6, "fig7": fig7}
