@@ -101,6 +101,30 @@ def update_all(
     return mean, cov
 
 
+def measurement_weights(model: TeamModel, mean: Any, deltas: Sequence[Any]) -> list[Any]:
+    """``delta_m^2 / r_m`` per measurement, with ``r_m`` the per-axis noise variance at ``mean``:
+    the weight with which measurement ``m`` adds ``H_m^T H_m`` to the information matrix."""
+    return [delta * delta / model.noise_variance(model.distance_sq(mean, m)) for m, delta in zip(model.measurements, deltas)]
+
+
+def information_update(model: TeamModel, cov: Any, weights: Any) -> Any:
+    """``(I + Sigma Lambda)^-1 Sigma`` with ``Lambda = sum_m weights_m H_m^T H_m``.
+
+    ``weights`` is a sequence (numpy) or a column (CasADi); ``Lambda`` is one product of the
+    stacked patterns :attr:`TeamModel.information_patterns` with it.
+    """
+    ops = ops_for(cov, *(weights if isinstance(weights, (list, tuple)) else [weights]))
+    dim = model.layout.dim
+    if ops.symbolic:
+        import casadi
+
+        column = casadi.vertcat(*weights) if isinstance(weights, (list, tuple)) else weights
+        information = casadi.reshape(ops.mm(ops.constant(model.information_patterns), column), dim, dim)
+    else:
+        information = (model.information_patterns @ np.asarray(weights, dtype=float)).reshape(dim, dim, order="F")
+    return _sym(ops.solve(ops.eye(dim) + ops.mm(cov, information), cov))
+
+
 def update_all_information(model: TeamModel, mean: Any, cov: Any, deltas: Sequence[Any]) -> Any:
     """Covariance after fusing every measurement with maximum-likelihood observations, in batch.
 
@@ -113,19 +137,10 @@ def update_all_information(model: TeamModel, mean: Any, cov: Any, deltas: Sequen
         Lambda = sum_m delta_m^2 / r_m  H_m^T H_m.
 
     One ``dim x dim`` solve instead of a rank-3 update per measurement: the planner's form,
-    about ten times cheaper to differentiate for ten quadrotors. ``I + Sigma Lambda`` has
+    several times cheaper to differentiate for ten quadrotors. ``I + Sigma Lambda`` has
     eigenvalues >= 1, so the solve is well conditioned.
     """
-    ops = ops_for(mean, cov, *deltas)
-    information = 0.0
-    for measurement, delta in zip(model.measurements, deltas):
-        if not ops.symbolic and delta == 0.0:
-            continue
-        weight = delta * delta / model.noise_variance(model.distance_sq(mean, measurement))
-        information = information + weight * ops.constant(measurement.information_pattern)
-    if isinstance(information, float):
-        return cov
-    return _sym(ops.solve(ops.eye(model.layout.dim) + ops.mm(cov, information), cov))
+    return information_update(model, cov, measurement_weights(model, mean, deltas))
 
 
 def belief_step(

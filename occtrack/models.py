@@ -141,6 +141,11 @@ class TeamModel:
         return all_measurements(self.layout)
 
     @cached_property
+    def information_patterns(self) -> np.ndarray:
+        """``vec(H_m^T H_m)`` (column-major) of every measurement as columns, ``(dim^2, n_measurements)``."""
+        return np.stack([m.information_pattern.ravel(order="F") for m in self.measurements], axis=1)
+
+    @cached_property
     def transition(self) -> np.ndarray:
         """``A`` of Eq. 5e: identity for quadrotors, constant velocity for the target."""
         A = np.eye(self.layout.dim)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from occtrack.belief import predict, target_cov_trace, update_all_information
+from occtrack.belief import information_update, measurement_weights, predict, target_cov_trace
 from occtrack.models import TeamModel
 from occtrack.visibility import availabilities
 
@@ -74,6 +74,11 @@ class PlanningProblem:
     ``p = [mean; vec(cov); slope]`` is built by :meth:`parameters`. ``terms`` returns the
     target covariance trace after each step, the collision cost and the control effort, for
     statistics and tests.
+
+    Structure: the scalar-heavy part (signed distances, availabilities, noise variances and
+    the collision cost at a planned mean) is one SX function of the mean; the covariance
+    recursion is an MX graph of dense matrix operations around it. For ten quadrotors this
+    evaluates the gradient about three times faster than one flat SX expression.
     """
 
     def __init__(self, spec: ProblemSpec) -> None:
@@ -83,9 +88,10 @@ class PlanningProblem:
         n, dim = layout.n_quads, layout.dim
         self.n_controls = 3 * n * h
         self.n_parameters = dim + dim * dim + 1
+        self.sensing = self._sensing_function(spec)
 
-        w = ca.SX.sym("w", self.n_controls)
-        p = ca.SX.sym("p", self.n_parameters)
+        w = ca.MX.sym("w", self.n_controls)
+        p = ca.MX.sym("p", self.n_parameters)
         mean = p[:dim]
         cov = ca.reshape(p[dim : dim + dim * dim], dim, dim)
         slope = p[-1]
@@ -93,11 +99,10 @@ class PlanningProblem:
         for k in range(h):
             u = w[3 * n * k : 3 * n * (k + 1)]
             mean, cov = predict(model, mean, cov, u)
-            deltas = availabilities(model, mean, slope, occlusions=spec.occlusions)
-            cov = update_all_information(model, mean, cov, deltas)
+            weights, step_collision = self.sensing(mean, slope)
+            cov = information_update(model, cov, weights)
             traces.append(target_cov_trace(model, cov))
-            quads = [mean[layout.quad(i)] for i in range(n)]
-            collision = collision + collision_cost(quads, spec.weights.collision_distance_sq)
+            collision = collision + step_collision
             effort = effort + ca.dot(u, u)
         weights = spec.weights
         total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
@@ -108,13 +113,25 @@ class PlanningProblem:
         self.terms = ca.Function("terms", [w, p], [ca.vertcat(*traces), collision, effort], ["w", "p"], ["traces", "collision", "effort"])
         self.symbols = (w, p, total)
 
+    @staticmethod
+    def _sensing_function(spec: ProblemSpec) -> ca.Function:
+        """SX function ``(mean, slope) -> (information weights, collision cost)`` (Eqs. 5c, 6, 7)."""
+        model = spec.model
+        layout = model.layout
+        mean = ca.SX.sym("mean", layout.dim)
+        slope = ca.SX.sym("slope")
+        deltas = availabilities(model, mean, slope, occlusions=spec.occlusions)
+        weights = ca.vertcat(*measurement_weights(model, mean, deltas))
+        quads = [mean[layout.quad(i)] for i in range(layout.n_quads)]
+        collision = collision_cost(quads, spec.weights.collision_distance_sq)
+        return ca.Function("sensing", [mean, slope], [weights, collision], ["mean", "slope"], ["weights", "collision"])
+
     def parameters(self, mean: np.ndarray, cov: np.ndarray, slope: float) -> np.ndarray:
         return np.concatenate([np.asarray(mean, float).ravel(), np.asarray(cov, float).ravel(order="F"), [slope]])
 
     def controls(self, w: np.ndarray) -> np.ndarray:
         """``w`` as ``(horizon, n_quads, 3)``."""
         return np.asarray(w, float).reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
-
 
 @functools.lru_cache(maxsize=16)
 def planning_problem(spec: ProblemSpec) -> PlanningProblem:

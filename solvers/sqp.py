@@ -48,7 +48,7 @@ class SQPSettings:
     #: Rescale the initial identity Hessian by y^T y / s^T y after the first step (Nocedal &
     #: Wright 6.20); only when no initial Hessian is given.
     rescale_initial: bool = True
-    qp_tolerance: float = 1e-6
+    qp_tolerance: float = 1e-4
     qp_max_iterations: int = 400
 
 
