@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,6 +20,8 @@ def run_metrics(log) -> dict:
         "mean_target_cov_trace": float(log.cov_traces[1:].mean()) if errors.size else math.nan,
         "step_ms_median": float(np.median(log.solve_ms)) if errors.size else math.nan,
         "visible_fraction_target": float(log.visible[:, log_target_columns(log)].any(axis=1).mean()) if errors.size else math.nan,
+        "iterations_median": float(np.median(log.iterations)) if errors.size else math.nan,
+        "statuses": dict(Counter(log.statuses)),
     }
 
 

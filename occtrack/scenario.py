@@ -147,6 +147,7 @@ class PlannerSettings:
     collision_distance_sq: float = setting(0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0)
     availability_slope: float = setting(20.0, unit="1/m", doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)", min=0.0, exclusive_min=True)
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
+    continuation: tuple[float, ...] = setting((), unit="1/m", doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); empty: availability_slope alone", min=0.0, exclusive_min=True)
     samples: int = setting(200, doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)", min=1, max=1_000_000)
 
 

@@ -27,9 +27,12 @@ def _belief_space(name: str, occlusions: bool):
         from solvers.mpc import BeliefSpacePlanner
         from solvers.problem import spec_from_scenario
 
+        from solvers.mpc import PlannerOptions
+
         spec = spec_from_scenario(scenario, occlusions=occlusions)
         planner = scenario.planner
-        return BeliefSpacePlanner(name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms)
+        options = PlannerOptions(continuation=tuple(planner.continuation))
+        return BeliefSpacePlanner(name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms, options)
 
     return factory
 

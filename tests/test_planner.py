@@ -191,3 +191,16 @@ def test_longer_horizons_plan(horizon):
     assert plan.controls.shape == (horizon, 3, 3)
     problem = planning_problem(spec)
     assert plan.stats.cost < float(problem.cost(np.zeros(problem.n_controls), problem.parameters(mean, cov, 20.0)))
+
+
+def test_continuation_on_the_availability_slope_ends_at_the_last_slope():
+    """Patil's continuation: the reported cost is the problem's at the final (steepest) slope."""
+    scenario = scenario_from_mapping({"quadrotors": {"count": 2}, "planner": {"continuation": [5.0, 15.0, 45.0]}})
+    planner = make_planner("ours", scenario, TeamModel.from_scenario(scenario), planner_rng(0))
+    spec = spec_from_scenario(scenario)
+    mean, cov = _random_belief(spec, scenario, np.random.default_rng(10))
+    plan = planner.plan(mean, cov, 0.0)
+    problem = planning_problem(spec)
+    w = plan.controls.ravel()
+    assert plan.stats.cost == pytest.approx(float(problem.cost(w, problem.parameters(mean, cov, 45.0))), rel=1e-9)
+    assert np.abs(w).max() <= 1.0
