@@ -15,7 +15,11 @@ Modules (one job each):
 - :mod:`occtrack.pfuclt.filter`: the estimator itself, one instance per robot.
 - :mod:`occtrack.pfuclt.runner`: feeding a dataset to the estimator step by step.
 - :mod:`occtrack.pfuclt.metrics`: the paper's error metrics (Section IV-C).
-- :mod:`occtrack.pfuclt.commands`: the command-line sub-commands.
+- :mod:`occtrack.pfuclt.baselines`: the ``independent``, ``ekf`` and ``mmgo`` baselines.
+- :mod:`occtrack.pfuclt.experiment_runs` / :mod:`occtrack.pfuclt.experiment_plots`: the paper's
+  experiments (Figs. 2-4, 6-9 in simulation) and their box plots.
+- :mod:`occtrack.pfuclt.commands`: the command-line sub-commands; :mod:`occtrack.pfuclt.experiments`
+  the ``experiment pfuclt-*`` commands.
 
 Importing this package imports nothing heavy; import the sub-modules you need.
 """

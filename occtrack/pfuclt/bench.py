@@ -14,7 +14,7 @@ import tracemalloc
 import numpy as np
 
 from occtrack.pfuclt.generator import GeneratorSettings, generate
-from occtrack.pfuclt.runner import make_settings, run_filter
+from occtrack.pfuclt.runner import run_method
 
 
 def linear_fit(x, y) -> dict:
@@ -34,13 +34,12 @@ def bench(robots: list[int], particles: int, *, method: str = "pfuclt", duration
     rows = []
     for n in robots:
         ds = generate(GeneratorSettings(robots=n, duration=duration), np.random.default_rng(seed + n))
-        settings = make_settings(method, particles)
-        res = run_filter(ds, settings, seed)
+        res = run_method(ds, method, seed, particles=particles)
         ms = res.seconds[res.updated] * 1e3
         short = generate(GeneratorSettings(robots=n, duration=memory_duration), np.random.default_rng(seed + n))
         tracemalloc.start()
         try:
-            run_filter(short, settings, seed)
+            run_method(short, method, seed, particles=particles)
             _, peak = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()

@@ -13,6 +13,11 @@ from pathlib import Path
 
 from occtrack.errors import InputError
 
+# Kept in sync with occtrack.pfuclt.runner.METHODS and baselines.independent.FUSIONS, which
+# import numpy; this module must stay import-light.
+METHODS = ("pfuclt", "naive", "independent", "ekf", "mmgo")
+FUSIONS = ("average", "weight-sum", "inverse-trace", "best", "best-inverse-trace")
+
 
 def _floats(count: int | None, what: str):
     def parse(text: str) -> tuple[float, ...]:
@@ -73,8 +78,17 @@ def register(subparsers) -> None:
         description="Run an estimator on a dataset as robot K would (paper Algorithm 1) and write "
                     "est_robots.csv, est_target.csv and summary.json.")
     e.add_argument("dataset", type=Path, help="dataset folder")
-    e.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"),
-                   help="pfuclt (Algorithm 1) or naive (joint PF without rearrangement)")
+    e.add_argument("--method", default="pfuclt", choices=METHODS,
+                   help="pfuclt (Algorithm 1), naive (joint PF without rearrangement), independent (one PF "
+                        "per robot, fused), ekf (joint EKF) or mmgo (offline least squares, MMG-O)")
+    e.add_argument("--fusion", default="average", choices=FUSIONS,
+                   help="independent: how the robots' object estimates are fused (paper V-A; default average)")
+    e.add_argument("--ekf-object-model", default="random-acceleration",
+                   choices=("random-acceleration", "constant-velocity"),
+                   help="ekf: object model (default random-acceleration, the PFs' model)")
+    e.add_argument("--mmgo-stride", type=int, default=1, metavar="K",
+                   help="mmgo: every K-th observation time stamp is a trajectory node (default 1)")
+    e.add_argument("--mmgo-iterations", type=int, default=50, help="mmgo: Levenberg-Marquardt iterations at most")
     e.add_argument("--robot", type=int, default=None, help="id of the robot running the filter (default: first)")
     e.add_argument("--particles", type=int, default=250, help="number of particles M (default 250)")
     e.add_argument("--seed", type=int, default=0, help="seed of the numpy random Generator (default 0)")
@@ -97,6 +111,9 @@ def register(subparsers) -> None:
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(handler=_estimate)
     _register_bench(subparsers)
+    from occtrack.pfuclt import experiments  # stdlib-only at import time, like this module
+
+    experiments.register(subparsers)
 
 
 def _register_bench(subparsers) -> None:
@@ -113,7 +130,7 @@ def _register_bench(subparsers) -> None:
                                       "fit over N, on generated datasets (occlusions on, range 3.5 m).")
     b.add_argument("--robots", default="2,4,6,8,10", help="comma-separated N values (default 2,4,6,8,10)")
     b.add_argument("--particles", type=int, default=250, help="M (default 250)")
-    b.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
+    b.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive", "independent", "ekf"))
     b.add_argument("--duration", type=float, default=20.0, help="dataset length per N, s (default 20)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
@@ -155,7 +172,8 @@ def _generate(args) -> int:
 def _estimate(args) -> int:
     from occtrack.pfuclt.dataset import read_dataset
     from occtrack.pfuclt.metrics import summarize
-    from occtrack.pfuclt.runner import Drop, apply_drops, make_settings, run_filter, write_estimates
+    from occtrack.pfuclt.baselines.independent import independent_summary, write_per_robot_objects
+    from occtrack.pfuclt.runner import Drop, apply_drops, make_settings, run_method, write_estimates
 
     ds = read_dataset(args.dataset)
     robot = ds.meta.robots[0] if args.robot is None else args.robot
@@ -169,20 +187,40 @@ def _estimate(args) -> int:
             raise InputError(f"--drop-{d.kind} {d.robot}: not a robot of the dataset")
         if d.kind == "comm" and d.robot == robot:
             raise InputError(f"--drop-comm {d.robot}: robot {robot} runs the filter and always has its own data")
+    if args.mmgo_stride < 1:
+        raise InputError("--mmgo-stride: must be at least 1")
+    if args.mmgo_iterations < 0:
+        raise InputError("--mmgo-iterations: must be non-negative")
+    filter_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,
+                          object_model=args.object_model, accel_std=args.accel_std, resampling=args.resampling,
+                          recovery=args.recovery)
+    ekf_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,
+                       object_model=args.ekf_object_model, accel_std=args.accel_std)
+    mmgo_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,
+                        accel_std=args.accel_std, stride=args.mmgo_stride, max_iterations=args.mmgo_iterations)
     try:
-        settings = make_settings(args.method, args.particles, odometry_model=args.odometry_model,
-                                 odometry_alphas=args.odometry_alphas, object_model=args.object_model,
-                                 accel_std=args.accel_std, resampling=args.resampling, recovery=args.recovery)
+        settings = make_settings(args.method, args.particles, **filter_options)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     received = apply_drops(ds, drops)
-    result = run_filter(received, settings, args.seed, progress=not args.no_progress)
+    result = run_method(received, args.method, args.seed, particles=args.particles, progress=not args.no_progress,
+                        filter_options=filter_options, fusion=args.fusion, ekf_options=ekf_options,
+                        mmgo_options=mmgo_options)
     write_estimates(result, args.out)
     info = {"method": args.method, "robot": robot, "particles": args.particles, "seed": args.seed,
             "drops": [{"kind": d.kind, "robot": d.robot, "t0": d.t0, "t1": None if math.isinf(d.t1) else d.t1}
-                      for d in drops],
-            "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(settings).items()}}
+                      for d in drops]}
+    if args.method in ("pfuclt", "naive", "independent"):
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(settings).items()}
+    elif args.method == "ekf":
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in ekf_options.items()}
+    else:
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in mmgo_options.items()}
+        info["mmgo"] = dict(result.info)
     summary = summarize(ds, result, drops, info)
+    if args.method == "independent":
+        summary.update(independent_summary(ds, result, args.fusion))
+        write_per_robot_objects(result, args.out)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out}: iteration_ms_median {summary['iteration_ms_median']:.3f}")
     return 0

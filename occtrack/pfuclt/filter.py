@@ -160,6 +160,8 @@ class PFUCLT:
         self.last_odometry = np.full(N, float(t0))
         self.last_seen = float(t0)
         self.velocity = VelocityRegressor(settings.velocity_window, max_age=settings.object_lost_after)
+        self.log_weight_mean = 0.0
+        """log of the mean unnormalised weight at the last full iteration (Section V-A's W / M)."""
 
     # ------------------------------------------------------------------ prediction
 
@@ -281,7 +283,11 @@ class PFUCLT:
             logw_obj = (object_loglik_pairs(self.robots, self.obj, inp.tg_robot, inp.tg_z, inp.tg_var)
                         if seen else 0.0)
         logwbar = logw_obj + logw.sum(axis=1)                                             # line 23
-        w = np.exp(logwbar - logwbar.max())
+        top = logwbar.max()
+        w = np.exp(logwbar - top)
+        # log of the mean unnormalised particle weight (the weights before it were uniform after
+        # the previous resampling): the "sum of weights" W of paper Section V-A, fusion 2.
+        self.log_weight_mean = float(top + np.log(w.mean()))
         w /= w.sum()                                                                      # line 25
         idx = resample(w, self.rng, self.settings.resampling)                             # line 26
         self.robots = self.robots[idx]

@@ -21,7 +21,10 @@ from occtrack.errors import InputError
 from occtrack.pfuclt.dataset import Dataset
 from occtrack.pfuclt.filter import PFUCLT, FilterSettings, StepInput
 
-METHODS = ("pfuclt", "naive")
+#: Particle-filter methods built by :func:`make_settings`.
+PF_METHODS = ("pfuclt", "naive")
+#: Every method of ``estimate --method`` (the baselines live in :mod:`occtrack.pfuclt.baselines`).
+METHODS = ("pfuclt", "naive", "independent", "ekf", "mmgo")
 _NUM = r"(?:\d+(?:\.\d*)?|\.\d+)"
 _DROP = re.compile(rf"^\s*(-?\d+)\s*:\s*({_NUM})\s*-\s*({_NUM}|end|inf)\s*$")
 
@@ -116,16 +119,15 @@ class RunResult:
 
 
 def make_settings(method: str, particles: int, **options) -> FilterSettings:
+    """Particle-filter settings for ``pfuclt``, ``naive`` and ``independent`` (one PF per robot)."""
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     return FilterSettings(particles=particles, rearrange=(method == "pfuclt"), **options)
 
 
-def run_filter(ds: Dataset, settings: FilterSettings, seed: int, *, progress: bool = False) -> RunResult:
-    """Run one estimator instance over a dataset (already filtered by :func:`apply_drops`)."""
+def run_stepper(ds: Dataset, estimator, *, progress: bool = False, desc: str = "estimate") -> RunResult:
+    """Feed every time stamp of ``ds`` to ``estimator.step`` (a :class:`StepInput` -> StepResult)."""
     times = step_times(ds)
-    rng = np.random.default_rng(seed)
-    est = PFUCLT(ds.meta, ds.landmark_xy(), settings, rng, t0=min(0.0, float(times[0]) if len(times) else 0.0))
     T, N = len(times), len(ds.meta.robots)
     robots, target = np.empty((T, N, 3)), np.empty((T, 3))
     updated, seconds = np.zeros(T, dtype=bool), np.empty(T)
@@ -133,11 +135,11 @@ def run_filter(ds: Dataset, settings: FilterSettings, seed: int, *, progress: bo
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=T, file=sys.stderr, unit="it", desc="estimate", mininterval=0.5)
+        bar = tqdm(total=T, file=sys.stderr, unit="it", desc=desc, mininterval=0.5)
     try:
         for i, inp in enumerate(iterate_steps(ds, times)):
             start = time.perf_counter()
-            res = est.step(inp)
+            res = estimator.step(inp)
             seconds[i] = time.perf_counter() - start
             robots[i], target[i], updated[i] = res.robots, res.target, res.updated
             if bar is not None:
@@ -146,6 +148,47 @@ def run_filter(ds: Dataset, settings: FilterSettings, seed: int, *, progress: bo
         if bar is not None:
             bar.close()
     return RunResult(tuple(ds.meta.robots), times, robots, target, updated, seconds)
+
+
+def start_time(ds: Dataset) -> float:
+    times = step_times(ds)
+    return min(0.0, float(times[0]) if len(times) else 0.0)
+
+
+def run_filter(ds: Dataset, settings: FilterSettings, seed: int, *, progress: bool = False) -> RunResult:
+    """Run one PF-UCLT (or naive) instance over a dataset (already filtered by :func:`apply_drops`)."""
+    rng = np.random.default_rng(seed)
+    est = PFUCLT(ds.meta, ds.landmark_xy(), settings, rng, t0=start_time(ds))
+    return run_stepper(ds, est, progress=progress)
+
+
+def run_method(ds: Dataset, method: str, seed: int, *, particles: int = 250, progress: bool = False,
+               filter_options: dict | None = None, fusion: str = "average", ekf_options: dict | None = None,
+               mmgo_options: dict | None = None) -> RunResult:
+    """Run any method of :data:`METHODS` on the received dataset ``ds``; one entry per time stamp.
+
+    ``filter_options`` go to :class:`FilterSettings` (PF methods), ``ekf_options`` to
+    :class:`~occtrack.pfuclt.baselines.ekf.EKFSettings`, ``mmgo_options`` to
+    :class:`~occtrack.pfuclt.baselines.mmgo.MMGOSettings`. For ``independent`` the returned
+    target is fused with ``fusion``; ``result.info`` carries what the other fusions need.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method in PF_METHODS:
+        return run_filter(ds, make_settings(method, particles, **(filter_options or {})), seed, progress=progress)
+    if method == "independent":
+        from occtrack.pfuclt.baselines.independent import run_independent
+
+        return run_independent(ds, make_settings("naive", particles, **(filter_options or {})), seed, fusion,
+                               progress=progress)
+    if method == "ekf":
+        from occtrack.pfuclt.baselines.ekf import EKFSettings, JointEKF
+
+        est = JointEKF(ds.meta, ds.landmark_xy(), EKFSettings(**(ekf_options or {})), t0=start_time(ds))
+        return run_stepper(ds, est, progress=progress, desc="ekf")
+    from occtrack.pfuclt.baselines.mmgo import MMGOSettings, run_mmgo
+
+    return run_mmgo(ds, MMGOSettings(**(mmgo_options or {})), progress=progress)
 
 
 def write_estimates(result: RunResult, out: Path) -> None:

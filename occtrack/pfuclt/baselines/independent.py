@@ -1,0 +1,166 @@
+"""``independent``: one particle filter per robot for its own pose and the object, fused ad hoc.
+
+Paper Section V-A (proof of concept): each robot r_n runs "a PF-based single-robot localization
+and object tracking method", which "is also equivalent to a naive version of the PF-UCLT
+Algorithm 1, i.e., with N = 1, O = 1 and without any sub-particle rearrangements". Here that
+is literally a :class:`~occtrack.pfuclt.filter.PFUCLT` over the one-robot team ``(r_n,)`` with
+``rearrange=False``, fed only r_n's own odometry and observations (so a robot that sees no
+landmark drifts on odometry, and nothing of its teammates helps it).
+
+The object position estimates ``rnO_t`` of the N filters are then fused (Section V-A):
+
+- ``average``: ``1/N sum_n rnO_t``;
+- ``weight-sum``: weighted by ``rnW_t = sum_m rnw_t^[m]``, the sum of robot r_n's particle
+  weights (line 23, before normalisation);
+- ``inverse-trace``: weighted by ``rnW_t = Tr(Sigma_t^{rn,o}^-1)`` of r_n's most recent object
+  observation;
+- ``best``: the estimate of the robot with the largest weight-sum ``rnW_t``, and
+  ``best-inverse-trace``: the same with the inverse-trace weight (the paper's method 4 is "two
+  separate methods, each using one of the above methods to calculate rnW_t").
+
+Our choices where the paper is silent: a robot's ``rnW_t`` is the value at its latest iteration
+in which it saw the object (a robot that sees nothing this step would otherwise get the maximal
+unnormalised weight 1); robots that never saw the object get weight 0 in the weighted and
+best methods (the average keeps every robot, as the paper's formula does). If no robot has seen
+the object yet, every fusion falls back to the average. The weight-sum weights are compared in
+logs (they underflow otherwise): ``w_n = exp(log W_n - max_k log W_k)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from occtrack.pfuclt.dataset import Dataset
+from occtrack.pfuclt.filter import PFUCLT, FilterSettings, StepInput, StepResult
+
+FUSIONS = ("average", "weight-sum", "inverse-trace", "best", "best-inverse-trace")
+
+
+def _single(meta, rid: int):
+    """The dataset's meta restricted to the one-robot team (rid,)."""
+    return dataclasses.replace(meta, robots=(rid,), odometry_noise={rid: meta.odometry_noise[rid]},
+                               initial_poses={rid: meta.initial_poses[rid]})
+
+
+def _own(inp: StepInput, n: int) -> StepInput:
+    """Robot n's own rows of a step, with n renumbered to index 0."""
+    lm = inp.lm_robot == n
+    tg = inp.tg_robot == n
+    return StepInput(t=inp.t, odometry=[(0, d) for k, d in inp.odometry if k == n],
+                     lm_robot=np.zeros(int(lm.sum()), dtype=np.int64), lm_id=inp.lm_id[lm], lm_z=inp.lm_z[lm],
+                     lm_cov=inp.lm_cov[lm], tg_robot=np.zeros(int(tg.sum()), dtype=np.int64), tg_z=inp.tg_z[tg],
+                     tg_var=inp.tg_var[tg])
+
+
+class IndependentPFs:
+    """N single-robot filters stepped side by side; records what every fusion method needs."""
+
+    def __init__(self, meta, landmarks, settings: FilterSettings, rng: np.random.Generator, t0: float = 0.0,
+                 fusion: str = "average"):
+        if fusion not in FUSIONS:
+            raise ValueError(f"unknown fusion {fusion!r}; choose one of {FUSIONS}")
+        if settings.rearrange:
+            settings = dataclasses.replace(settings, rearrange=False)
+        self.fusion = fusion
+        # One child generator per robot: the filters are independent, as on separate robots.
+        self.filters = [PFUCLT(_single(meta, rid), landmarks, settings, child, t0)
+                        for rid, child in zip(meta.robots, rng.spawn(len(meta.robots)))]
+        N = len(self.filters)
+        self.log_w = np.full(N, -np.inf)
+        """Per robot: log of its mean unnormalised weight at its latest object sighting."""
+        self.inv_trace = np.zeros(N)
+        """Per robot: Tr(Sigma^-1) of its latest object observation (0: never seen)."""
+        self.objects: list[np.ndarray] = []
+        self.log_ws: list[np.ndarray] = []
+        self.inv_traces: list[np.ndarray] = []
+
+    def step(self, inp: StepInput) -> StepResult:
+        N = len(self.filters)
+        robots, objects = np.empty((N, 3)), np.empty((N, 3))
+        updated = False
+        for n, pf in enumerate(self.filters):
+            own = _own(inp, n)
+            res = pf.step(own)
+            robots[n], objects[n] = res.robots[0], res.target
+            updated |= res.updated
+            if len(own.tg_robot):
+                self.log_w[n] = pf.log_weight_mean
+                # Information of the observation; several rows in one step: the last one.
+                self.inv_trace[n] = float(np.sum(1.0 / own.tg_var[-1]))
+        self.objects.append(objects)
+        self.log_ws.append(self.log_w.copy())
+        self.inv_traces.append(self.inv_trace.copy())
+        target = fuse(objects[None], self.log_w[None], self.inv_trace[None], self.fusion)[0]
+        return StepResult(inp.t, robots, target, updated)
+
+
+def fuse(objects: np.ndarray, log_w: np.ndarray, inv_trace: np.ndarray, method: str) -> np.ndarray:
+    """Fused object estimates (T, 3) from per-robot estimates ``objects`` (T, N, 3) (Section V-A).
+
+    ``log_w`` (T, N) is log of each robot's weight sum (``-inf``: never saw the object) and
+    ``inv_trace`` (T, N) its latest observation's Tr(Sigma^-1) (0: never saw it).
+    """
+    if method not in FUSIONS:
+        raise ValueError(f"unknown fusion {method!r}; choose one of {FUSIONS}")
+    T, N, _ = objects.shape
+    if method == "average":
+        return objects.mean(axis=1)
+    if method in ("weight-sum", "best"):
+        finite = np.isfinite(log_w)
+        top = np.where(finite, log_w, -np.inf).max(axis=1, keepdims=True)
+        top = np.where(np.isfinite(top), top, 0.0)
+        w = np.where(finite, np.exp(log_w - top), 0.0)
+    else:
+        w = np.asarray(inv_trace, dtype=float).copy()
+    total = w.sum(axis=1)
+    none = total <= 0.0
+    w[none] = 1.0                                   # nobody saw it yet: fall back to the average
+    if method.startswith("best"):
+        pick = np.argmax(w, axis=1)
+        out = objects[np.arange(T), pick]
+        out[none] = objects[none].mean(axis=1)
+        return out
+    return np.einsum("tn,tnk->tk", w, objects) / w.sum(axis=1, keepdims=True)
+
+
+def run_independent(ds: Dataset, settings: FilterSettings, seed: int, fusion: str = "average", *,
+                    progress: bool = False):
+    """Run the N independent filters over ``ds``; the result's target is fused with ``fusion``.
+
+    ``result.info`` holds ``objects`` (T, N, 3), ``log_w`` and ``inv_trace`` (T, N), so every
+    fusion can be recomputed with :func:`fuse` from one run (the experiments do so).
+    """
+    from occtrack.pfuclt.runner import run_stepper, start_time
+
+    est = IndependentPFs(ds.meta, ds.landmark_xy(), settings, np.random.default_rng(seed), start_time(ds), fusion)
+    result = run_stepper(ds, est, progress=progress, desc="independent")
+    result.info.update(fusion=fusion, objects=np.asarray(est.objects).reshape(-1, len(ds.meta.robots), 3),
+                       log_w=np.asarray(est.log_ws), inv_trace=np.asarray(est.inv_traces))
+    return result
+
+
+def independent_summary(ds_full: Dataset, result, fusion: str) -> dict:
+    """Summary keys of the ``independent`` method: the fusion used and every fusion's object error."""
+    from occtrack.pfuclt.metrics import target_errors
+
+    by = {}
+    if ds_full.truth_target is not None:
+        for f in FUSIONS:
+            e = target_errors(ds_full, result.t, fuse(result.info["objects"], result.info["log_w"],
+                                                      result.info["inv_trace"], f))
+            by[f] = {"median_m": float(np.median(e)) if len(e) else None,
+                     "mean_m": float(np.mean(e)) if len(e) else None}
+    return {"fusion": fusion, "target_error_by_fusion": by}
+
+
+def write_per_robot_objects(result, out) -> None:
+    """``est_target_per_robot.csv``: t,robot,x,y,z,log_weight_sum,inverse_trace (re-fusable)."""
+    objects, log_w, inv = result.info["objects"], result.info["log_w"], result.info["inv_trace"]
+    T, N = objects.shape[:2]
+    rows = np.column_stack([np.repeat(result.t, N), np.tile(result.robot_ids, T), objects.reshape(T * N, 3),
+                            log_w.reshape(-1), inv.reshape(-1)])
+    with open(out / "est_target_per_robot.csv", "w", encoding="utf-8", newline="\n") as fh:
+        fh.write("t,robot,x,y,z,log_weight_sum,inverse_trace\n")
+        np.savetxt(fh, rows, fmt=["%.10g", "%d"] + ["%.10g"] * 5, delimiter=",")

@@ -1,0 +1,220 @@
+"""``occtrack experiment pfuclt-fig2 | pfuclt-fig3 | pfuclt-fig4 | pfuclt-failures``.
+
+Each command reproduces one experiment of Ahmad, Lawless & Lima (T-RO 2017) in simulation,
+writes ``DIR/<name>.json`` and its box-plot figures in ``DIR``, and shows a tqdm progress bar
+over the estimator runs. Defaults follow the paper; ``--runs``, ``--duration`` and ``--robots``
+make quick smoke runs. The computations are in :mod:`occtrack.pfuclt.experiment_runs`, the
+figures in :mod:`occtrack.pfuclt.experiment_plots`.
+
+The ``experiment`` parent command is shared: :func:`register` joins an existing ``experiment``
+parser if another module made one (the same pattern as ``bench``). Only the standard library is
+imported here; numpy and matplotlib are imported inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from occtrack.errors import InputError
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError("robot counts must be at least 1")
+    return values
+
+
+def _names(allowed):
+    def parse(text: str) -> tuple[str, ...]:
+        values = tuple(v.strip() for v in text.split(",") if v.strip())
+        bad = [v for v in values if v not in allowed]
+        if bad or not values:
+            raise argparse.ArgumentTypeError(f"unknown method(s) {bad or text!r}; choose from {', '.join(allowed)}")
+        return values
+    return parse
+
+
+def _nested(subparsers):
+    parent = subparsers.choices.get("experiment")
+    if parent is None:
+        parent = subparsers.add_parser("experiment", help="reproduce the papers' experiments (JSON and figures)")
+        parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
+    nested = next((a for a in parent._actions if isinstance(a, argparse._SubParsersAction)), None)
+    if nested is None:
+        nested = parent.add_subparsers(dest="experiment_name", metavar="EXPERIMENT")
+    return nested
+
+
+def _common(p, runs: int, duration: float, particles: int) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output folder for the JSON and the figures")
+    p.add_argument("--runs", type=int, default=runs, help=f"runs (filter seeds) per dataset (default {runs})")
+    p.add_argument("--duration", type=float, default=duration, help=f"dataset length, s (default {duration:g})")
+    p.add_argument("--particles", type=int, default=particles, help=f"particles M (default {particles})")
+    p.add_argument("--seed", type=int, default=0, help="base seed of datasets and filters (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers) -> None:
+    nested = _nested(subparsers)
+    f2 = nested.add_parser("pfuclt-fig2", help="paper Fig. 2: PF-UCLT vs independent PFs with every fusion",
+                           description="Section V-A: 4 robots, landmark range 2 m, object range unlimited, no "
+                                       "occlusions, one dataset, PF-UCLT and independent PFs (M = 300) run --runs "
+                                       "times; object estimates of the independent PFs fused by average, "
+                                       "weight-sum, inverse-trace, best and best-inverse-trace.")
+    _common(f2, 10, 480.0, 300)
+    f2.add_argument("--robots", type=int, default=4, help="N (default 4)")
+    f2.set_defaults(handler=_fig2)
+
+    f3 = nested.add_parser("pfuclt-fig3", help="paper Fig. 3: time per iteration against N",
+                           description="Section V-B1: N = 2..10, unbounded range, without (A) and with (B) "
+                                       "occlusions, --datasets datasets x --runs runs per N, M = 250.")
+    _common(f3, 2, 60.0, 250)
+    f3.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
+    f3.add_argument("--datasets", type=int, default=3, help="datasets per N (default 3)")
+    f3.add_argument("--methods", type=_names(("pfuclt", "naive", "ekf")), default=("pfuclt", "naive"),
+                    help="comma-separated methods (default pfuclt,naive)")
+    f3.set_defaults(handler=_fig3)
+
+    f4 = nested.add_parser("pfuclt-fig4", help="paper Fig. 4: accuracy against N, PF-UCLT and naive PF",
+                           description="Section V-B2: N = 2..10, range 3 m, occlusions, --datasets datasets x "
+                                       "--runs runs per N, M = 250, PF-UCLT and the naive joint PF.")
+    _common(f4, 2, 60.0, 250)
+    f4.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
+    f4.add_argument("--datasets", type=int, default=10, help="datasets per N (default 10)")
+    f4.add_argument("--methods", type=_names(("pfuclt", "naive", "ekf")), default=("pfuclt", "naive"),
+                    help="comma-separated methods (default pfuclt,naive)")
+    f4.set_defaults(handler=_fig4)
+
+    ff = nested.add_parser("pfuclt-failures", help="paper Figs. 6-9 in simulation: communication/vision failures",
+                           description="Section VI-B on a simulated 4-robot dataset: robot 1 runs the filter; "
+                                       "permanent and temporary communication and vision failures of 1, 2 and 3 "
+                                       "teammates at the paper's times (80/85/92 s, temporary until 112-128 s; "
+                                       "scaled down for datasets shorter than 360 s).")
+    _common(ff, 1, 360.0, 250)
+    ff.add_argument("--methods", type=_names(("pfuclt", "mmgo", "ekf", "naive")), default=("pfuclt", "mmgo"),
+                    help="comma-separated methods (default pfuclt,mmgo, the paper's comparison)")
+    ff.add_argument("--mmgo-stride", type=int, default=1, metavar="K", help="mmgo node stride (default 1)")
+    ff.set_defaults(handler=_failures)
+
+
+def _check(args) -> None:
+    if args.runs < 1:
+        raise InputError("--runs: must be at least 1")
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise InputError("--duration: must be a positive number of seconds")
+    if args.particles < 1:
+        raise InputError("--particles: must be at least 1")
+    if getattr(args, "datasets", 1) < 1:
+        raise InputError("--datasets: must be at least 1")
+    robots = getattr(args, "robots", 1)
+    if isinstance(robots, int) and robots < 1:
+        raise InputError("--robots: must be at least 1")
+    if getattr(args, "mmgo_stride", 1) < 1:
+        raise InputError("--mmgo-stride: must be at least 1")
+
+
+class _Progress:
+    def __init__(self, total: int, desc: str, enabled: bool):
+        self.bar = None
+        if enabled:
+            import sys
+
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr)
+
+    def __call__(self) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _write(out: Path, name: str, report: dict, figures: list[Path]) -> None:
+    report["figures"] = [p.name for p in figures]
+    (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {out / (name + '.json')} and {', '.join(p.name for p in figures)}")
+
+
+def _fig2(args) -> int:
+    _check(args)
+    from occtrack.pfuclt.experiment_plots import plot_fig2
+    from occtrack.pfuclt.experiment_runs import Fig2Settings, run_fig2
+
+    s = Fig2Settings(robots=args.robots, duration=args.duration, runs=args.runs, particles=args.particles,
+                     seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(2 * s.runs, "pfuclt-fig2", not args.no_progress)
+    try:
+        report, samples = run_fig2(s, bar)
+    finally:
+        bar.close()
+    fig = plot_fig2(samples, report["robots"], args.out / "fig2.png")
+    _write(args.out, "fig2", report, [fig])
+    return 0
+
+
+def _fig3(args) -> int:
+    _check(args)
+    from occtrack.pfuclt.experiment_plots import plot_fig3
+    from occtrack.pfuclt.experiment_runs import FIG3_SUBEXPERIMENTS, Fig3Settings, run_fig3
+
+    s = Fig3Settings(robots=args.robots, datasets=args.datasets, runs=args.runs, duration=args.duration,
+                     particles=args.particles, methods=args.methods, seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    total = len(FIG3_SUBEXPERIMENTS) * len(s.robots) * s.datasets * s.runs * len(s.methods)
+    bar = _Progress(total, "pfuclt-fig3", not args.no_progress)
+    try:
+        report, samples = run_fig3(s, bar)
+    finally:
+        bar.close()
+    fig = plot_fig3(samples["rows"], samples["fits"], args.out / "fig3.png")
+    _write(args.out, "fig3", report, [fig])
+    return 0
+
+
+def _fig4(args) -> int:
+    _check(args)
+    from occtrack.pfuclt.experiment_plots import plot_fig4
+    from occtrack.pfuclt.experiment_runs import Fig4Settings, run_fig4
+
+    s = Fig4Settings(robots=args.robots, datasets=args.datasets, runs=args.runs, duration=args.duration,
+                     particles=args.particles, methods=args.methods, seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(len(s.robots) * s.datasets * s.runs * len(s.methods), "pfuclt-fig4", not args.no_progress)
+    try:
+        report, samples = run_fig4(s, bar)
+    finally:
+        bar.close()
+    fig = plot_fig4(samples, list(s.robots), args.out / "fig4.png")
+    _write(args.out, "fig4", report, [fig])
+    return 0
+
+
+def _failures(args) -> int:
+    _check(args)
+    from occtrack.pfuclt.experiment_plots import plot_failures
+    from occtrack.pfuclt.experiment_runs import (FAILURE_FIGURES, FailureSettings, failure_run_count,
+                                                 run_failures)
+
+    s = FailureSettings(duration=args.duration, runs=args.runs, particles=args.particles, methods=args.methods,
+                        seed=args.seed, mmgo_stride=args.mmgo_stride)
+    args.out.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(failure_run_count(s), "pfuclt-failures", not args.no_progress)
+    try:
+        report, samples = run_failures(s, bar)
+    finally:
+        bar.close()
+    figs = [plot_failures(samples[sc], report["robots"], sc, args.out / f"{FAILURE_FIGURES[sc]}.png")
+            for sc in samples]
+    _write(args.out, "failures", report, figs)
+    return 0

@@ -1,0 +1,79 @@
+"""Smoke tests of the ``occtrack experiment pfuclt-*`` commands with tiny settings."""
+
+import json
+
+from occtrack.cli import main
+
+
+def _load(out, name):
+    report = json.loads((out / f"{name}.json").read_text())
+    for fig in report["figures"]:
+        assert (out / fig).stat().st_size > 1000
+    return report
+
+
+def test_fig2_smoke(tmp_path, capsys):
+    out = tmp_path / "fig2"
+    assert main(["experiment", "pfuclt-fig2", "--runs", "2", "--duration", "3", "--particles", "50",
+                 "--out", str(out)]) == 0
+    assert "pfuclt-fig2" in capsys.readouterr().err                  # tqdm bar
+    r = _load(out, "fig2")
+    assert r["figures"] == ["fig2.png"]
+    assert r["settings"]["landmark_range"] == 2.0 and r["settings"]["target_range"] == float("inf")
+    assert r["settings"]["occlusions"] is False and r["settings"]["runs"] == 2
+    assert set(r["robot_error_median_m"]) == {"independent", "pfuclt"}
+    assert set(r["robot_error_median_m"]["pfuclt"]) == {"1", "2", "3", "4"}
+    assert set(r["target_error_median_m"]) == {"average", "weight-sum", "inverse-trace", "best",
+                                               "best-inverse-trace", "pfuclt"}
+    assert isinstance(r["pfuclt_beats_every_fusion"], bool) and len(r["runs"]) == 2
+
+
+def test_fig3_smoke(tmp_path):
+    out = tmp_path / "fig3"
+    assert main(["experiment", "pfuclt-fig3", "--robots", "2,3", "--datasets", "1", "--runs", "1",
+                 "--duration", "2", "--particles", "50", "--out", str(out), "--no-progress"]) == 0
+    r = _load(out, "fig3")
+    assert r["figures"] == ["fig3.png"]
+    assert len(r["results"]) == 2 * 2 * 2                 # subexperiments x N x methods
+    assert {row["subexperiment"] for row in r["results"]} == {"A", "B"}
+    assert all(row["iteration_ms_mean"] > 0 for row in r["results"])
+    assert set(r["fits"]) == {"A/pfuclt", "A/naive", "B/pfuclt", "B/naive"}
+    assert set(r["fits"]["A/pfuclt"]) == {"slope", "intercept", "r2"}
+
+
+def test_fig4_smoke(tmp_path):
+    out = tmp_path / "fig4"
+    assert main(["experiment", "pfuclt-fig4", "--robots", "2,3", "--datasets", "1", "--runs", "1",
+                 "--duration", "3", "--particles", "50", "--out", str(out), "--no-progress"]) == 0
+    r = _load(out, "fig4")
+    assert r["figures"] == ["fig4.png"]
+    assert r["settings"]["obs_range"] == 3.0 and r["settings"]["occlusions"] is True
+    assert [e["robots"] for e in r["results"]] == [2, 3]
+    for e in r["results"]:
+        assert 0 <= e["target_visible_fraction"] <= 1
+        for m in ("pfuclt", "naive"):
+            assert set(e[m]) == {"robot_error_median_m", "robot_error_p75_m", "target_error_median_m",
+                                 "target_error_p75_m", "iteration_ms_median"}
+
+
+def test_failures_smoke(tmp_path):
+    out = tmp_path / "fail"
+    assert main(["experiment", "pfuclt-failures", "--duration", "6", "--particles", "50", "--mmgo-stride", "3",
+                 "--out", str(out), "--no-progress"]) == 0
+    r = _load(out, "failures")
+    assert r["figures"] == ["fig6.png", "fig7.png", "fig8.png", "fig9.png"]
+    assert list(r["scenarios"]) == ["permanent-comm", "temporary-comm", "permanent-vision", "temporary-vision"]
+    tc = r["scenarios"]["temporary-comm"]["situations"]
+    assert set(tc) == {"0", "1", "2", "3"}
+    assert [d["robot"] for d in tc["3"]["drops"]] == [2, 3, 4]
+    assert all(d["kind"] == "comm" and d["t1"] is not None for d in tc["3"]["drops"])
+    pv = r["scenarios"]["permanent-vision"]["situations"]["2"]
+    assert [d["kind"] for d in pv["drops"]] == ["vision", "vision"] and pv["drops"][0]["t1"] is None
+    for method in ("pfuclt", "mmgo"):
+        assert set(pv[method]["robot_error_median_m"]) == {"1", "2", "3", "4"}
+        assert pv[method]["target_error_median_m"] is not None
+
+
+def test_experiment_errors(tmp_path, capsys):
+    assert main(["experiment", "pfuclt-fig2", "--runs", "0", "--out", str(tmp_path)]) == 2
+    assert "--runs" in capsys.readouterr().err
