@@ -29,14 +29,14 @@ Vec3 = tuple[float, float, float]
 class CameraSettings:
     """A down-looking camera that sees a truncated pyramid (paper Sec. III-D, Fig. 3).
 
-    The default half-angle is a narrow 0.5 rad (the paper says "very narrow" without a number);
+    The default half-angle is a narrow 0.35 rad (the paper says "very narrow" without a number);
     the noise growth ``k`` = 1 m^-2 makes the standard deviation double near 1.2 m and reach
     0.18 m at the 3 m far plane, so distance matters across the working range. Hausman's
     earlier tracker used k = 5 with sigma = 0.03 m, which leaves almost no information at 2 m.
     """
 
-    half_angle_x: float = setting(0.5, unit="rad", doc="half field-of-view angle about the camera's y axis (spans x)", min=0.0, max=1.5, exclusive_min=True)
-    half_angle_y: float = setting(0.5, unit="rad", doc="half field-of-view angle about the camera's x axis (spans y)", min=0.0, max=1.5, exclusive_min=True)
+    half_angle_x: float = setting(0.35, unit="rad", doc="half field-of-view angle about the camera's y axis (spans x)", min=0.0, max=1.5, exclusive_min=True)
+    half_angle_y: float = setting(0.35, unit="rad", doc="half field-of-view angle about the camera's x axis (spans y)", min=0.0, max=1.5, exclusive_min=True)
     near: float = setting(0.05, unit="m", doc="nearest visible depth below the camera", min=0.0)
     far: float = setting(3.0, unit="m", doc="farthest visible depth below the camera (the pyramid is 3 m deep in the paper)", min=0.0, exclusive_min=True)
     noise_std: float = setting(0.02, unit="m", doc="measurement standard deviation at zero distance (sigma of R = sigma^2 (1 + k^2 d^4) I)", min=0.0, exclusive_min=True)
@@ -103,7 +103,7 @@ class Figure8Trajectory:
     kind: str = setting("figure8", doc="trajectory kind", choices=("figure8",))
     amplitude_x: float = setting(2.0, unit="m", doc="half width of the eight along x", min=0.0)
     amplitude_y: float = setting(1.0, unit="m", doc="half height of the eight along y", min=0.0)
-    period: float = setting(30.0, unit="s", doc="time for one full eight", min=0.0, exclusive_min=True)
+    period: float = setting(12.0, unit="s", doc="time for one full eight (12 s: an evading target peaking near 1 m/s, the quadrotors' per-axis bound)", min=0.0, exclusive_min=True)
     center: Vec2 = setting((0.0, 0.0), unit="m", doc="centre of the eight")
 
 
@@ -113,7 +113,7 @@ class SpiralTrajectory:
 
     kind: str = setting("spiral", doc="trajectory kind", choices=("spiral",))
     max_radius: float = setting(0.8, unit="m", doc="final radius (0.8 m gives the paper's about 1.6 m x 1.6 m)", min=0.0)
-    period: float = setting(10.0, unit="s", doc="time for one turn", min=0.0, exclusive_min=True)
+    period: float = setting(6.0, unit="s", doc="time for one turn (6 s: 0.84 m/s on the outer circle)", min=0.0, exclusive_min=True)
     growth_time: float = setting(25.0, unit="s", doc="time to reach max_radius", min=0.0, exclusive_min=True)
     center: Vec2 = setting((0.0, 0.0), unit="m", doc="centre of the spiral")
 
@@ -145,7 +145,7 @@ class PlannerSettings:
     beta: float = setting(1e2, unit="1/m^2", doc="weight of the collision cost", min=0.0)
     gamma: float = setting(1.0, unit="s^2/m^2", doc="weight of |u|^2", min=0.0)
     collision_distance_sq: float = setting(0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0)
-    availability_slope: float = setting(20.0, unit="1/m", doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)", min=0.0, exclusive_min=True)
+    availability_slope: float = setting(5.0, unit="1/m", doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)", min=0.0, exclusive_min=True)
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
     continuation: tuple[float, ...] = setting((), unit="1/m", doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); empty: availability_slope alone", min=0.0, exclusive_min=True)
     samples: int = setting(200, doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)", min=1, max=1_000_000)

@@ -115,7 +115,7 @@ def test_hidden_target_is_not_measured(scenario):
     seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x)))
     assert not seen["q0->target"] and seen["q1->target"] and seen["q0->q1"]
     assert seen["global->q0"] and not seen["global->q1"]  # q0 hides q1 from the global camera
-    x[3:6] = (0.0, 0.6, 1.2)  # moved aside, out of q0's shadow but inside its view
+    x[3:6] = (0.0, 0.4, 1.2)  # moved aside, out of q0's shadow but inside its view
     seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x)))
     assert seen["q0->target"] and seen["q0->q1"]
 
