@@ -26,9 +26,8 @@ def run_metrics(log) -> dict:
 
 
 def log_target_columns(log) -> np.ndarray:
-    """Indices of the measurements of the target (the last ``n + 1`` of the fusion order)."""
-    n = log.quads_true.shape[1]
-    return np.arange(log.visible.shape[1] - (n + 1), log.visible.shape[1])
+    """Indices of the measurements of the target in ``log.visible``."""
+    return np.array([i for i, label in enumerate(log.measurement_labels) if label.endswith("->target")], dtype=int)
 
 
 def summarize(runs: Sequence[dict]) -> dict:

@@ -33,6 +33,7 @@ def test_simulate_command_writes_summary_and_csv(tmp_path, capsys):
         for key in ("mean_error_m", "max_error_m", "mean_target_cov_trace", "step_ms_median"):
             assert np.isfinite(run[key])
         assert run["max_error_m"] >= run["mean_error_m"] > 0
+        assert 0.0 <= run["visible_fraction_target"] <= 1.0
     for key in ("mean_error_m", "mean_error_m_std", "max_error_m", "max_error_m_std", "step_ms_median"):
         assert np.isfinite(summary[key])
     assert summary["mean_error_m"] == pytest.approx(np.mean([r["mean_error_m"] for r in summary["runs"]]))

@@ -46,6 +46,7 @@ class RunLog:
     visible: np.ndarray  # (K, n_measurements) bool, at k+1
     statuses: list[str] = field(default_factory=list)
     iterations: np.ndarray | None = None
+    measurement_labels: tuple[str, ...] = ()  # columns of ``visible``, e.g. "q1->target"
 
     @property
     def steps(self) -> int:
@@ -110,6 +111,7 @@ def simulate(
         solve_ms=np.zeros(steps),
         visible=np.zeros((steps, len(model.measurements)), dtype=bool),
         iterations=np.zeros(steps, dtype=int),
+        measurement_labels=tuple(m.label for m in model.measurements),
     )
     _record(log, 0, model, truth, mean, cov)
     planner.reset()
