@@ -11,6 +11,13 @@
             stream.put(PlanRequest.from_belief(mean, cov, t))
             reply = stream.get(timeout=1.0)
 
+Service loss and recovery: the client watches whether a planning service matches its
+``plan`` key (Zenoh matching status; the session reconnects to its endpoint by itself). When
+the service goes away it logs a warning and records ``("lost", ...)`` in ``client.events``;
+when a service is back it logs and records ``("recovered", ...)`` with the outage length, and
+calls ``on_status(event, message)`` if given. ``plan`` waits for a service up to its timeout,
+so a caller that retries on :class:`ServiceTimeout` resumes by itself after a restart.
+
 The client's session is always closed when the ``with`` block ends (an open session with
 callbacks would keep the interpreter from exiting). Every wait is bounded by a timeout.
 """
@@ -18,12 +25,15 @@ callbacks would keep the interpreter from exiting). Every wait is bounded by a t
 from __future__ import annotations
 
 import collections
+import logging
 import threading
 import time
 from typing import Any
 
 from server.config import DEFAULT_ENDPOINT, ZenohSettings, client_settings, open_session
 from server.schema import ENCODING, PlanReply, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply
+
+log = logging.getLogger("occtrack.server.client")
 
 
 class ServiceError(RuntimeError):
@@ -57,7 +67,7 @@ class PlannerClient:
     reachable within ``connect_timeout`` seconds.
     """
 
-    def __init__(self, team: str, config: ZenohSettings | str | list[str] | None = None, prefix: str = "occtrack", connect_timeout: float = 5.0) -> None:
+    def __init__(self, team: str, config: ZenohSettings | str | list[str] | None = None, prefix: str = "occtrack", connect_timeout: float = 5.0, on_status=None) -> None:
         from server.planner_service import PREFIX_PATTERN, TEAM_PATTERN
 
         if not TEAM_PATTERN.match(team):
@@ -73,8 +83,19 @@ class PlannerClient:
         self.plan_key = f"{prefix}/{team}/plan"
         self._session = open_session(config)
         self._streams: list[BeliefStream] = []
+        #: ``(monotonic time, "available" | "lost" | "recovered", message)``, newest last.
+        self.events: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=1000)
+        self.recoveries = 0
+        self._on_status = on_status
+        self._lost_at: float | None = None
+        self._seen_service = False
+        self._status_lock = threading.Lock()
+        self._listener = None
         try:
             self._querier = self._session.declare_querier(self.plan_key)
+            self._listener = self._querier.declare_matching_listener(self._on_matching)
+            if self._querier.matching_status.matching:
+                self._on_matching_change(True)
         except BaseException:
             self._session.close()
             raise
@@ -83,9 +104,50 @@ class PlannerClient:
     def session(self):
         return self._session
 
+    def _on_matching(self, status) -> None:
+        try:
+            self._on_matching_change(bool(status.matching))
+        except Exception:  # callbacks must not raise (Zenoh only logs)
+            log.exception("matching status callback failed")
+
+    def _on_matching_change(self, matching: bool) -> None:
+        with self._status_lock:
+            now = time.monotonic()
+            if matching and not self._seen_service:
+                self._seen_service = True
+                event, message = "available", f"{self.plan_key}: planner service available"
+            elif matching and self._lost_at is not None:
+                event = "recovered"
+                message = f"{self.plan_key}: planner service back after {now - self._lost_at:.2f} s"
+                self._lost_at = None
+                self.recoveries += 1
+            elif not matching and self._seen_service and self._lost_at is None:
+                self._lost_at = now
+                event, message = "lost", f"{self.plan_key}: planner service lost; waiting for it to come back"
+            else:
+                return
+            self.events.append((now, event, message))
+        (log.info if event == "available" else log.warning)(message)
+        if self._on_status is not None:
+            try:
+                self._on_status(event, message)
+            except Exception:
+                log.exception("on_status callback failed")
+
+    @property
+    def service_lost(self) -> bool:
+        """Whether a service was seen and is gone now (not yet recovered)."""
+        return self._lost_at is not None
+
     def close(self) -> None:
         for stream in list(self._streams):
             stream.close()
+        if self._listener is not None:
+            try:
+                self._listener.undeclare()
+            except Exception:
+                pass
+            self._listener = None
         if not self._session.is_closed():
             self._session.close()
 
@@ -137,11 +199,21 @@ class PlannerClient:
         self._streams.append(stream)
         return stream
 
+    def measurement_stream(self, keep: int = 1000) -> "BeliefStream":
+        """Measurement mode: put :class:`~server.measurements.MeasurementMessage` objects on
+        ``<prefix>/<team>/measurements`` (reliable, blocking: every one must arrive), receive
+        ``cmd`` replies with :meth:`BeliefStream.get` and beliefs with
+        :meth:`BeliefStream.get_estimate`."""
+        stream = BeliefStream(self, keep, leaf="measurements")
+        self._streams.append(stream)
+        return stream
+
 
 class BeliefStream:
-    """Beliefs out, commands in. Keeps the ``keep`` newest replies (1: latest wins)."""
+    """Beliefs (or measurements) out, commands in. Keeps the ``keep`` newest replies (1:
+    latest wins); in measurement mode also the ``keep`` newest estimates."""
 
-    def __init__(self, client: PlannerClient, keep: int = 1) -> None:
+    def __init__(self, client: PlannerClient, keep: int = 1, leaf: str = "belief") -> None:
         import zenoh
 
         if keep < 1:
@@ -150,19 +222,23 @@ class BeliefStream:
         session = client.session
         base = f"{client.prefix}/{client.team}"
         self._replies: collections.deque[PlanReply] = collections.deque(maxlen=keep)
+        self._estimates: collections.deque[PlanRequest] = collections.deque(maxlen=keep)
         self.errors: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
         self.received = 0
         self._cond = threading.Condition()
         self._entities: list[Any] = []
         try:
+            measurements = leaf == "measurements"
             self._publisher = session.declare_publisher(
-                f"{base}/belief",
+                f"{base}/{leaf}",
                 encoding=ENCODING,
-                congestion_control=zenoh.CongestionControl.DROP,
+                congestion_control=zenoh.CongestionControl.BLOCK if measurements else zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.INTERACTIVE_HIGH,
-                express=True,
+                express=not measurements,
             )
             self._entities.append(self._publisher)
+            if measurements:
+                self._entities.append(session.declare_subscriber(f"{base}/estimate", self._on_estimate))
             self._entities.append(session.declare_subscriber(f"{base}/cmd", self._on_cmd))
             self._entities.append(session.declare_subscriber(f"{base}/error", self._on_error))
         except BaseException:
@@ -180,6 +256,32 @@ class BeliefStream:
             self.received += 1
             self._cond.notify_all()
 
+    def _on_estimate(self, sample) -> None:
+        try:
+            from server.schema import decode_plan_request
+
+            belief = decode_plan_request(sample.payload.to_bytes(), None)
+        except SchemaError as exc:
+            self.errors.append(("internal", f"bad estimate message: {exc}"))
+            return
+        except Exception as exc:
+            self.errors.append(("internal", f"estimate callback: {exc}"))
+            return
+        with self._cond:
+            self._estimates.append(belief)
+            self._cond.notify_all()
+
+    def get_estimate(self, timeout: float = 1.0) -> PlanRequest | None:
+        """The oldest kept estimate (measurement mode) not yet returned, or ``None`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not self._estimates:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+            return self._estimates.popleft()
+
     def _on_error(self, sample) -> None:
         error = decode_error_reply(sample.payload.to_bytes())
         with self._cond:
@@ -190,7 +292,7 @@ class BeliefStream:
         """Whether the service subscribes to this team's beliefs within ``timeout`` s."""
         return _wait_until(lambda: self._publisher.matching_status, timeout)
 
-    def put(self, belief: PlanRequest | bytes) -> None:
+    def put(self, belief: Any) -> None:
         self._publisher.put(belief if isinstance(belief, (bytes, bytearray)) else belief.encode())
 
     def get(self, timeout: float = 1.0) -> PlanReply | None:

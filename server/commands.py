@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 
 def register(subparsers) -> None:
     serve = subparsers.add_parser(
         "serve",
-        help="run a Zenoh service (planner)",
+        help="run a Zenoh service (planner, estimator)",
         description="Run an occtrack service over Eclipse Zenoh. Sessions are loopback-only with scouting off unless --config says otherwise.",
     )
     services = serve.add_subparsers(dest="service", metavar="SERVICE")
     planner = services.add_parser(
         "planner",
-        help="plan for any number of teams: queryable <prefix>/<team>/plan, stream <prefix>/<team>/belief -> cmd",
+        help="plan for any number of teams: queryable <prefix>/<team>/plan, streams <prefix>/<team>/belief and /measurements -> cmd (+ estimate)",
         description="Serve the belief-space planners over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
     )
     planner.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help="Zenoh config file; replaces the safe default (peer, listen tcp/127.0.0.1:7447, no scouting) entirely")
@@ -28,12 +29,111 @@ def register(subparsers) -> None:
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
     planner.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
     planner.set_defaults(handler=run_planner)
+    _register_estimator(services)
     serve.set_defaults(handler=lambda args: _no_service(serve))
+    _register_bench(subparsers)
+
+
+def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str) -> None:
+    parser.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help=f"Zenoh config file; replaces the safe default (peer, listen {default_endpoint}, no scouting) entirely")
+    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"listen endpoint (repeatable; default {default_endpoint})")
+    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to, e.g. a router (repeatable)")
+    parser.add_argument("--prefix", default="occtrack", help="key expression prefix (default occtrack)")
+    parser.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
+
+
+def _register_estimator(services) -> None:
+    est = services.add_parser(
+        "estimator",
+        help="robot K's PF-UCLT instance: <prefix>/<team>/robot/*/{odom,landmarks,target} -> robot/<K>/estimate",
+        description="Run one PF-UCLT instance (the paper's decentralised design: one per robot) over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
+    )
+    est.add_argument("--team", required=True, help="team name")
+    est.add_argument("--robot", type=int, required=True, help="id of the robot this instance runs on")
+    est.add_argument("--map", type=Path, required=True, metavar="landmarks.csv", help="landmark map (id,x,y; docs/pfuclt.md)")
+    est.add_argument("--meta", type=Path, default=None, metavar="meta.json", help="team, priors and noise (docs/pfuclt.md; default: meta.json beside --map)")
+    est.add_argument("--particles", type=int, default=250, help="M (default 250)")
+    est.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
+    est.add_argument("--seed", type=int, default=0)
+    est.add_argument("--latency", type=float, default=0.5, metavar="S", help="wall seconds of silence after which a robot is not waited for (default 0.5)")
+    _add_zenoh_options(est, "tcp/127.0.0.1:7448")
+    est.set_defaults(handler=run_estimator)
+
+
+def _register_bench(subparsers) -> None:
+    """``occtrack bench service``, attached to the ``bench`` command of occtrack.commands.bench."""
+    bench = subparsers.choices.get("bench")
+    if bench is None:
+        bench = subparsers.add_parser("bench", help="benchmarks (not timed tests)")
+        bench.set_defaults(handler=lambda args: (bench.print_help(), 2)[1])
+    nested = next((a for a in bench._actions if isinstance(a, argparse._SubParsersAction)), None)
+    if nested is None:
+        nested = bench.add_subparsers(dest="bench_target", metavar="TARGET")
+    b = nested.add_parser(
+        "service",
+        help="round trip of `plan` over loopback Zenoh beside the in-process planner, and throughput with 10 teams",
+        description="Starts a planning service in this process on a free loopback port, sends the same requests through a PlannerClient and to an in-process planner, and prints the median and 99th percentile of both and the overhead; then the throughput with --teams teams at once.",
+    )
+    b.add_argument("--method", default="chain", help="planner (default chain: planning time is negligible, so the figures show the transport)")
+    b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
+    b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
+    b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
+    b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
+    b.set_defaults(handler=run_bench_service)
+
+
+def run_bench_service(args: argparse.Namespace) -> int:
+    from server.bench import bench_service
+
+    bench_service(args.method, args.requests, args.teams, args.seconds, args.json)
+    return 0
 
 
 def _no_service(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
     return 2
+
+
+def _serve_until_signal(run) -> Any:
+    """Run ``run(stop)`` with SIGINT and SIGTERM setting ``stop``; handlers restored after."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return run(stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def run_estimator(args: argparse.Namespace) -> int:
+    import logging
+    import sys
+
+    from server.config import service_settings
+    from server.estimator_service import EstimatorSettings, load_team, serve
+
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    meta, landmarks = load_team(args.meta or args.map.parent / "meta.json", args.map)
+    settings = EstimatorSettings(prefix=args.prefix, team=args.team, robot=args.robot, particles=args.particles, method=args.method, seed=args.seed, latency_s=args.latency)
+    listen = args.listen or (None if args.config else ["tcp/127.0.0.1:7448"])
+    zenoh_settings = service_settings(args.config, listen, args.connect)
+
+    def on_ready(service) -> None:
+        where = ", ".join(listen) if listen else "(from --config)"
+        print(f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), listening on {where}, zid {service.session.zid()}", flush=True)
+
+    try:
+        stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, meta, landmarks, stop, on_ready))
+    except ConnectionError as exc:  # e.g. the listen port is in use
+        from occtrack.errors import InputError
+
+        raise InputError(f"estimator service: {exc}") from None
+    errors = ", ".join(f"{code} {count}" for code, count in sorted(stats.errors.items())) or "none"
+    print(f"occtrack estimator service stopped: {stats.messages} messages, {stats.iterations} iterations, {stats.late} late, errors: {errors}", file=sys.stderr, flush=True)
+    return 0
 
 
 def run_planner(args: argparse.Namespace) -> int:
@@ -67,7 +167,12 @@ def run_planner(args: argparse.Namespace) -> int:
         print(f"occtrack planner service: prefix {settings.prefix}, listening on {', '.join(endpoints)}, zid {service.session.zid()}", flush=True)
 
     try:
-        stats = serve(zenoh_settings, settings, stop, on_ready)
+        try:
+            stats = serve(zenoh_settings, settings, stop, on_ready)
+        except ConnectionError as exc:  # e.g. the listen port is in use
+            from occtrack.errors import InputError
+
+            raise InputError(f"planner service: {exc}") from None
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -181,11 +181,15 @@ def check_config(config) -> None:
 def open_session(settings: ZenohSettings):
     """Open a checked session; with ``connect_wait_s`` > 0, wait for a peer or router and
     close the session and raise :class:`ConnectionError` if none comes (Zenoh does not raise
-    on a failed connect)."""
+    on a failed connect in peer mode; a client-mode session that cannot connect fails to
+    open, which is raised as :class:`ConnectionError` too)."""
     import zenoh
 
     config = build_config(settings)
-    session = zenoh.open(config)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:  # e.g. a client-mode session that cannot reach its router, a port in use
+        raise ConnectionError(f"cannot open the Zenoh session: {exc}") from None
     if settings.connect_wait_s > 0:
         try:
             wait_for_peer(session, settings.connect_wait_s)

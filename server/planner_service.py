@@ -6,11 +6,14 @@ Under ``<prefix>`` (default ``occtrack``) and a team name:
   :class:`~server.schema.PlanReply` or an error reply out;
 * subscriber ``<prefix>/*/belief`` -> publication on ``<prefix>/<team>/cmd`` (errors on
   ``<prefix>/<team>/error``); only the latest unplanned belief of a team is kept;
+* subscriber ``<prefix>/*/measurements`` (measurement mode, :mod:`server.measurements`):
+  every message is fused in arrival order by the team's joint EKF; the belief goes out on
+  ``<prefix>/<team>/estimate`` after each message, a plan on ``cmd`` after each batch;
 * liveliness token ``<prefix>/<team>/alive/planner`` while the team is served.
 
 Threads. Zenoh callbacks only parse the key, check the size and queue the work (they never
 plan and never raise); one worker thread decodes, plans and answers, alternating between
-queued queries and teams with a pending belief. Each team has its own planner instance (warm
+queued queries, teams with a pending belief and teams with queued measurements. Each team has its own planner instance (warm
 start), rebuilt when the method, the team size or the scenario changes, and is released
 with its token after ``idle_release_s`` without traffic. :meth:`PlannerService.close`
 undeclares everything, answers queued queries with ``shutting_down`` and closes the session.
@@ -62,6 +65,7 @@ class ServiceSettings:
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # bytes; larger requests get too_large
     max_teams: int = 64  # teams served at once; a new team beyond gets busy
     max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
+    max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
     seed: int = 0  # seed of the random generator handed to each team's planner
 
     def __post_init__(self) -> None:
@@ -71,7 +75,7 @@ class ServiceSettings:
             raise InputError(f"--prefix: {self.prefix!r} must be key chunks of letters, digits, '_', '.', '-' separated by '/'")
         if not self.idle_release_s > 0:
             raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
-        for name in ("max_payload_bytes", "max_teams", "max_queued_queries"):
+        for name in ("max_payload_bytes", "max_teams", "max_queued_queries", "max_queued_measurements"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name}: must be >= 1, got {getattr(self, name)}")
 
@@ -89,11 +93,13 @@ class _Team:
     model: Any = None
     base_deadline_ms: float = 0.0
     plans: int = 0
+    estimator: Any = None  # server.measurements.TeamEstimator, made on the first measurements
+    estimate: Any = None  # publisher of <prefix>/<team>/estimate
 
 
 @dataclass
 class _Job:
-    kind: str  # "query" or "belief"
+    kind: str  # "query", "belief" or "measurements"
     team: str
     payload: bytes
     received: float  # time.monotonic() at arrival
@@ -112,6 +118,9 @@ class ServiceStats:
     beliefs_dropped: int = 0
     cmds: int = 0
     teams_released: int = 0
+    measurements: int = 0  # measurement messages received
+    measurements_fused: int = 0
+    estimates: int = 0
 
     def count_error(self, code: str) -> None:
         self.errors[code] = self.errors.get(code, 0) + 1
@@ -127,6 +136,7 @@ class PlannerService:
         self._teams: dict[str, _Team] = {}
         self._queries: collections.deque[_Job] = collections.deque()
         self._beliefs: dict[str, _Job] = {}  # latest unplanned belief per team, oldest team first
+        self._measurements: dict[str, collections.deque[_Job]] = {}  # FIFO per team, oldest team first
         self._cond = threading.Condition()
         self._stopping = threading.Event()
         self._turn = 0
@@ -143,6 +153,7 @@ class PlannerService:
         try:
             self._entities.append(self._session.declare_queryable(f"{prefix}/*/plan", self._on_query))
             self._entities.append(self._session.declare_subscriber(f"{prefix}/*/belief", self._on_belief))
+            self._entities.append(self._session.declare_subscriber(f"{prefix}/*/measurements", self._on_measurements))
             self._worker = threading.Thread(target=self._run, name="occtrack-planner-worker", daemon=True)
             self._worker.start()
         except BaseException:
@@ -171,6 +182,7 @@ class PlannerService:
         with self._cond:
             leftover, self._queries = list(self._queries), collections.deque()
             self._beliefs.clear()
+            self._measurements.clear()
         for job in leftover:
             self._reply_error(job.query, SchemaError("shutting_down", "the planner service stopped before planning this request"))
         for team in list(self._teams.values()):
@@ -234,20 +246,41 @@ class PlannerService:
         except Exception:
             log.exception("belief callback failed")
 
+    def _on_measurements(self, sample) -> None:
+        try:
+            team = self._team_of(str(sample.key_expr), "measurements")
+            payload = sample.payload.to_bytes()
+            with self._cond:
+                self.stats.measurements += 1
+                queue = self._measurements.setdefault(team, collections.deque())
+                if len(queue) >= self.settings.max_queued_measurements:
+                    raise SchemaError("busy", f"measurements: {len(queue)} messages of team {team} wait to be fused; this one is refused")
+                queue.append(_Job("measurements", team, payload, time.monotonic(), encoding=sample.encoding))
+                self._cond.notify()
+        except SchemaError as exc:
+            self.stats.count_error(exc.code)
+            if exc.code != "bad_key":
+                _quietly(self._session.put, f"{self.settings.prefix}/{team}/error", exc.payload(), encoding=ENCODING)
+        except Exception:
+            log.exception("measurements callback failed")
+
     # ------------------------------------------------------------------ worker thread
 
-    def _next_job(self, timeout_s: float) -> _Job | None:
+    def _next_job(self, timeout_s: float) -> _Job | list[_Job] | None:
+        """A query, a belief, or every queued measurement message of one team (a list)."""
         with self._cond:
-            if not self._queries and not self._beliefs and not self._stopping.is_set():
+            if not self._queries and not self._beliefs and not self._measurements and not self._stopping.is_set():
                 self._cond.wait(timeout_s)
             if self._stopping.is_set():
                 return None
-            self._turn ^= 1
-            if self._queries and (self._turn or not self._beliefs):
-                return self._queries.popleft()
-            if self._beliefs:
-                team = next(iter(self._beliefs))
-                return self._beliefs.pop(team)
+            self._turn = (self._turn + 1) % 3
+            for kind in (self._turn, (self._turn + 1) % 3, (self._turn + 2) % 3):
+                if kind == 0 and self._queries:
+                    return self._queries.popleft()
+                if kind == 1 and self._beliefs:
+                    return self._beliefs.pop(next(iter(self._beliefs)))
+                if kind == 2 and self._measurements:
+                    return list(self._measurements.pop(next(iter(self._measurements))))
             return None
 
     def _run(self) -> None:
@@ -260,7 +293,10 @@ class PlannerService:
             except Exception:  # keep serving whatever happens
                 log.exception("planner worker iteration failed")
 
-    def _handle(self, job: _Job) -> None:
+    def _handle(self, job: _Job | list[_Job]) -> None:
+        if isinstance(job, list):
+            self._handle_measurements(job)
+            return
         try:
             if job.kind == "belief":
                 check_encoding(job.encoding)
@@ -290,6 +326,50 @@ class PlannerService:
             self.stats.count_error(error.code)
             _quietly(self._session.put, f"{self.settings.prefix}/{job.team}/error", error.payload(), encoding=ENCODING)
 
+    def _handle_measurements(self, jobs: list[_Job]) -> None:
+        """Fuse every message of one team in order, publish the belief after each, then plan
+        once on the final belief with the last good message's options and publish ``cmd``."""
+        from server.measurements import TeamEstimator, decode_measurements
+        from solvers import PLANNERS
+
+        name = jobs[0].team
+        last = None
+        for job in jobs:
+            try:
+                check_encoding(job.encoding)
+                message = decode_measurements(job.payload, self.settings.max_payload_bytes, methods=PLANNERS)
+                team = self._team(name)
+                if team.estimator is None:
+                    team.estimator = TeamEstimator()
+                belief = team.estimator.fuse(message)
+                self.stats.measurements_fused += 1
+                if team.estimate is None:
+                    team.estimate = self._session.declare_publisher(f"{self.settings.prefix}/{name}/estimate", encoding=ENCODING)
+                team.estimate.put(belief.encode())
+                self.stats.estimates += 1
+                last = (message, belief, job.received)
+            except Exception as exc:
+                self._publish_error(name, exc)
+        if last is None:
+            return
+        message, belief, received = last
+        try:
+            request = PlanRequest(belief.t, belief.quads, belief.target, belief.cov, message.horizon, message.deadline_ms, message.method, message.scenario)
+            reply = self.plan_request(name, request, received)
+            team = self._teams.get(name)
+            if team is not None:
+                team.cmd.put(reply.encode())
+                self.stats.cmds += 1
+        except Exception as exc:
+            self._publish_error(name, exc)
+
+    def _publish_error(self, team: str, exc: Exception) -> None:
+        if not isinstance(exc, SchemaError):
+            log.exception("measurement mode failed", exc_info=exc)
+            exc = SchemaError("internal", f"{type(exc).__name__}: {exc}")
+        self.stats.count_error(exc.code)
+        _quietly(self._session.put, f"{self.settings.prefix}/{team}/error", exc.payload(), encoding=ENCODING)
+
     def _reply_error(self, query, error: SchemaError) -> None:
         self.stats.count_error(error.code)
         try:
@@ -312,6 +392,8 @@ class PlannerService:
         from occtrack.belief import target_cov_trace
 
         team = self._team(team_name)
+        if request.reset:
+            self._reset_planner(team, request.seed)
         planner = self._planner_for(team, request)
         if request.deadline_ms is not None:
             remaining = request.deadline_ms - (time.monotonic() - received) * 1e3
@@ -398,6 +480,14 @@ class PlannerService:
         team.raw_key = raw_key
         return team.planner
 
+    def _reset_planner(self, team: _Team, seed: int | None) -> None:
+        """Forget the team's planner (rebuilt on this request, as a fresh ``make_planner``);
+        with ``seed``, its random stream is the simulator's ``planner_rng(seed)``."""
+        from occtrack.sim.run import planner_rng
+
+        team.planner = team.planner_key = team.raw_key = None
+        team.rng = planner_rng(seed) if seed is not None else np.random.default_rng([self.settings.seed, *team.name.encode()])
+
     def _release_idle(self) -> None:
         now = time.monotonic()
         for team in list(self._teams.values()):
@@ -408,6 +498,8 @@ class PlannerService:
         with self._cond:
             self._teams.pop(team.name, None)
         _quietly(team.cmd.undeclare)
+        if team.estimate is not None:
+            _quietly(team.estimate.undeclare)
         _quietly(team.token.undeclare)
         self.stats.teams_released += 1
         log.info("released team %s after %d plans", team.name, team.plans)

@@ -63,6 +63,7 @@ ERROR_CODES: dict[str, str] = {
     "bad_key": "the key expression does not name one team (wildcards, bad characters)",
     "busy": "the service queue is full, or it serves its maximum number of teams",
     "deadline_exceeded": "the request waited longer than its deadline_ms before planning",
+    "out_of_order": "a measurement or observation message is older than what the service already fused",
     "planner_failed": "the planner raised or returned non-finite controls",
     "shutting_down": "the service stopped before answering",
     "internal": "a bug in the service; the message says what happened",
@@ -234,9 +235,11 @@ class PlanRequest:
     deadline_ms: float | None = None
     method: str | None = None
     scenario: Mapping[str, Any] | None = None
+    reset: bool | None = None
+    seed: int | None = None
 
     REQUIRED = ("t", "quads", "target", "cov")
-    OPTIONAL = ("horizon", "deadline_ms", "method", "scenario")
+    OPTIONAL = ("horizon", "deadline_ms", "method", "scenario", "reset", "seed")
 
     @property
     def n_quads(self) -> int:
@@ -290,7 +293,13 @@ class PlanRequest:
         scenario = obj.get("scenario")
         if scenario is not None and not isinstance(scenario, dict):
             raise SchemaError("wrong_type", f"scenario: expected an object, got {_json_type(scenario)}")
-        request = cls(t, quads, target, cov, horizon, deadline, method, scenario)
+        reset = obj.get("reset")
+        if reset is not None and not isinstance(reset, bool):
+            raise SchemaError("wrong_type", f"reset: expected a boolean, got {_json_type(reset)}")
+        seed = obj.get("seed")
+        if seed is not None:
+            seed = number(seed, "seed", 0, 2**63 - 1, integer=True)
+        request = cls(t, quads, target, cov, horizon, deadline, method, scenario, reset, seed)
         if scenario is not None:
             request.build_scenario()  # validates now, so a bad scenario is a request error
         return request
@@ -298,25 +307,7 @@ class PlanRequest:
     def build_scenario(self):
         """The :class:`~occtrack.scenario.Scenario` to plan with: the request's ``scenario`` with
         ``quadrotors.count`` set to the number of quads, and ``horizon`` applied."""
-        from occtrack.scenario import Scenario, scenario_from_mapping
-
-        data = dict(self.scenario or {})
-        quads = data.get("quadrotors", {})
-        if not isinstance(quads, dict):
-            raise SchemaError("bad_scenario", f"scenario.quadrotors: expected an object, got {_json_type(quads)}")
-        count = quads.get("count", self.n_quads)
-        if count != self.n_quads or isinstance(count, bool):
-            raise SchemaError("wrong_dimension", f"scenario.quadrotors.count: is {count!r} but the request has {self.n_quads} quads")
-        data["quadrotors"] = {**quads, "count": self.n_quads}
-        try:
-            scenario = scenario_from_mapping(data) if data else Scenario()
-        except InputError as exc:
-            raise SchemaError("bad_scenario", f"scenario.{exc}") from None
-        except (TypeError, ValueError, RecursionError) as exc:
-            raise SchemaError("bad_scenario", f"scenario: {exc}") from None
-        if self.horizon is not None:
-            scenario = scenario.replace(planner=_replace(scenario.planner, horizon=self.horizon))
-        return scenario
+        return build_scenario(self.scenario, self.n_quads, self.horizon)
 
     def to_object(self) -> dict[str, Any]:
         obj: dict[str, Any] = {"version": SCHEMA_VERSION, "t": self.t, "quads": self.quads.tolist(), "target": self.target.tolist(), "cov": self.cov.tolist()}
@@ -328,6 +319,32 @@ class PlanRequest:
 
     def encode(self) -> bytes:
         return _encode(self.to_object())
+
+
+def build_scenario(mapping: Mapping[str, Any] | None, n_quads: int | None, horizon: int | None = None):
+    """The scenario of a message's ``scenario`` field with ``quadrotors.count`` = ``n_quads``
+    (``None``: the mapping's or the default count) and ``horizon`` applied; raises
+    :class:`SchemaError` (``bad_scenario``, ``wrong_dimension``)."""
+    from occtrack.scenario import Scenario, scenario_from_mapping
+
+    data = dict(mapping or {})
+    quads = data.get("quadrotors", {})
+    if not isinstance(quads, dict):
+        raise SchemaError("bad_scenario", f"scenario.quadrotors: expected an object, got {_json_type(quads)}")
+    if n_quads is not None:
+        count = quads.get("count", n_quads)
+        if count != n_quads or isinstance(count, bool):
+            raise SchemaError("wrong_dimension", f"scenario.quadrotors.count: is {count!r} but the message has {n_quads} quads")
+        data["quadrotors"] = {**quads, "count": n_quads}
+    try:
+        scenario = scenario_from_mapping(data) if data else Scenario()
+    except InputError as exc:
+        raise SchemaError("bad_scenario", f"scenario.{exc}") from None
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise SchemaError("bad_scenario", f"scenario: {exc}") from None
+    if horizon is not None:
+        scenario = scenario.replace(planner=_replace(scenario.planner, horizon=horizon))
+    return scenario
 
 
 def _replace(settings: Any, **changes: Any) -> Any:

@@ -76,3 +76,53 @@ def test_unsafe_listen_endpoint_is_refused():
     )
     assert result.returncode == 2
     assert "non-loopback endpoint 'tcp/0.0.0.0:7447'" in result.stderr
+
+
+def test_estimator_subprocess_serves_and_stops(tmp_path):
+    import numpy as np
+
+    from occtrack.pfuclt.dataset import write_dataset
+    from occtrack.pfuclt.generator import GeneratorSettings, generate
+    from server.estimator_client import EstimatorClient, RobotPublisher
+
+    ds = generate(GeneratorSettings(robots=2, duration=0.3, landmarks=4), np.random.default_rng(0))
+    folder = write_dataset(ds, tmp_path / "data")
+    endpoint = loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "occtrack", "serve", "estimator", "--team", "t", "--robot", "1", "--map", str(folder / "landmarks.csv"),
+         "--particles", "50", "--listen", endpoint],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        line = read_line(process, 30.0)
+        assert line and "estimator service: robot 1 of team t" in line, (line, process.poll())
+        with EstimatorClient("t", 1, endpoint) as client, RobotPublisher("t", 2, endpoint) as pub:
+            assert pub.wait_ready(10.0)
+            pub.odom(0.03, 0.01, 0.0, 0.0)
+            pub.sync(0.04)
+            estimate = client.get(timeout=10.0)
+            assert estimate is not None and estimate.t == 0.03 and estimate.robot_ids == (1, 2)
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=10.0) == 0
+        assert "stopped: 2 messages, 1 iterations" in process.stderr.read()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10)
+        process.stdout.close()
+        process.stderr.close()
+
+
+def test_bench_service_is_registered_and_runs(tmp_path, capsys):
+    import json
+
+    from occtrack.cli import main
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "service", "--requests", "20", "--teams", "2", "--seconds", "0.3", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "round trip over loopback" in text and "throughput with 2 teams" in text
+    figures = json.loads(out.read_text())
+    assert figures["throughput"]["replies"] > 0 and not figures["throughput"]["failures"]
+    assert figures["round_trip"]["round_trip"]["median_ms"] > 0

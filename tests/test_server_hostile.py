@@ -2,8 +2,9 @@
 running service. Every bad request must get an error reply with the code the schema gives,
 every valid one the in-process planner's answer, and the service must keep serving.
 
-200 examples by default (a few seconds); set ``OCCTRACK_HYPOTHESIS_EXAMPLES=1000`` (or more)
-for the issue's thousand-request run.
+900 examples by default (batches of 1-4 requests, two thirds of them hostile: about 1,500
+hostile requests, about 15 s); ``OCCTRACK_HYPOTHESIS_EXAMPLES`` changes it. A module-level
+counter checks the thousand at the end of the run.
 """
 
 import json
@@ -21,7 +22,8 @@ from server.schema import ERROR_CODES, PlanRequest, SchemaError, decode_error_re
 from server.testing import running_service, sample_belief
 from solvers import PLANNERS, make_planner
 
-EXAMPLES = int(os.environ.get("OCCTRACK_HYPOTHESIS_EXAMPLES", "200"))
+EXAMPLES = int(os.environ.get("OCCTRACK_HYPOTHESIS_EXAMPLES", "900"))
+SENT = {"hostile": 0, "valid": 0}
 LIMIT = 50_000
 
 
@@ -111,13 +113,16 @@ def schema_verdict(payload):
     return None
 
 
-messages = st.one_of(valid_objects().map(lambda obj: ("valid", json.dumps(obj).encode())), hostile().map(lambda h: ("hostile", h)))
+hostile_messages = hostile().map(lambda h: ("hostile", h))
+# Two hostile branches to one valid: about two thirds of the requests are hostile.
+messages = st.one_of(valid_objects().map(lambda obj: ("valid", json.dumps(obj).encode())), hostile_messages, hostile_messages)
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(batch=st.lists(messages, min_size=1, max_size=4))
 def test_hostile_requests_interleaved_with_valid_ones(client, batch):
     for kind, item in batch:
+        SENT[kind] += 1
         if kind == "valid":
             ok, answer = client.plan_raw(item, timeout=5.0)
             assert ok, answer[:300]
@@ -134,3 +139,10 @@ def test_hostile_requests_interleaved_with_valid_ones(client, batch):
         error = decode_error_reply(answer)
         assert error.error == verdict and error.error in ERROR_CODES, error
         assert error.message
+
+
+def test_a_thousand_hostile_requests_were_sent():
+    """Runs after the property test in this module (pytest keeps file order)."""
+    if EXAMPLES < 900:
+        pytest.skip("OCCTRACK_HYPOTHESIS_EXAMPLES lowered below the default")
+    assert SENT["hostile"] >= 1000 and SENT["valid"] >= 300, SENT

@@ -36,6 +36,10 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>_<method>)")
     parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--via-zenoh", default=None, metavar="ENDPOINT",
+        help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of in-process; same results for the same seed (docs/protocol.md)",
+    )
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -49,7 +53,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     method = args.method or scenario.planner.method
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
-    summary = simulate_runs(scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet)
+    summary = simulate_runs(scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet, via_zenoh=args.via_zenoh)
     print(
         f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
         f"(std {summary['mean_error_m_std']:.4f}), max error {summary['max_error_m']:.4f} m "
@@ -58,8 +62,10 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path, plot: bool, quiet: bool = False) -> dict:
-    """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``."""
+def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path, plot: bool, quiet: bool = False, via_zenoh: str | None = None) -> dict:
+    """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``.
+    With ``via_zenoh`` (an endpoint), plan through the planning service there
+    (:class:`server.remote_planner.RemotePlanner`)."""
     from tqdm import tqdm
 
     from occtrack.metrics import run_metrics, summarize
@@ -76,8 +82,19 @@ def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path,
     with tqdm(total=runs * steps, desc=f"{scenario.name}/{method}", unit="step", disable=quiet, file=sys.stderr) as bar:
         for k in range(runs):
             run_seed = seed + k
-            planner = make_planner(method, scenario, model, planner_rng(run_seed))
-            log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
+            if via_zenoh is None:
+                planner = make_planner(method, scenario, model, planner_rng(run_seed))
+                log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
+            else:
+                from occtrack.errors import InputError
+                from server.client import ServiceError, ServiceTimeout
+                from server.remote_planner import RemotePlanner
+
+                try:
+                    with RemotePlanner(via_zenoh, method, scenario, seed=run_seed) as planner:
+                        log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
+                except (ConnectionError, ServiceError, ServiceTimeout) as exc:
+                    raise InputError(f"--via-zenoh {via_zenoh}: {exc}") from None
             write_run_csv(log, out / f"run_{run_seed}.csv")
             metrics = run_metrics(log)
             per_run.append(metrics)

@@ -1,0 +1,311 @@
+"""The estimation service: ``occtrack serve estimator`` (protocol in ``docs/protocol.md``).
+
+One PF-UCLT instance per robot (the paper's computationally decentralised design): the
+instance of robot K subscribes to ``<prefix>/<team>/robot/*/{odom,landmarks,target}`` of every
+team member, runs :class:`occtrack.pfuclt.filter.PFUCLT` (public API only) and publishes
+``<prefix>/<team>/robot/<K>/estimate`` after every iteration.
+
+Iterations. As in the dataset runner (``occtrack/pfuclt/runner.py``) every distinct ``t`` is
+one iteration with whatever arrived for it. Over the network the instance cannot know when
+everything of time ``t`` has arrived, so it closes iteration ``t`` when every team member has
+either sent something newer than ``t`` (each robot publishes in time order and Zenoh keeps
+its ``seq`` counter, since Zenoh orders messages per key only; a ``sync`` message says
+"nothing more up to t") or has been silent for ``latency_s`` seconds of wall time (a lost
+teammate is simply missing messages). Rows of one iteration are put together in the order
+of ``meta.robots`` as in the files, so a dataset streamed in time order gives exactly the
+in-process ``occtrack estimate`` result. A message for a time already processed is *late*:
+it is fused into the next iteration (odometry increments must not be lost) and counted.
+
+Threads: Zenoh callbacks only decode and buffer (they never raise); one worker thread steps
+the filter and publishes. :meth:`EstimatorService.close` undeclares everything and closes
+the session.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from server.config import ZenohSettings, open_session
+from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_robot_message
+from server.schema import DEFAULT_MAX_PAYLOAD_BYTES, ENCODING, SchemaError, check_encoding
+
+log = logging.getLogger("occtrack.server.estimator")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    prefix: str = "occtrack"
+    team: str = "team1"
+    robot: int = 1  # id of the robot this instance runs on (in meta.robots)
+    particles: int = 250
+    method: str = "pfuclt"  # or "naive" (occtrack.pfuclt.runner.PF_METHODS)
+    seed: int = 0
+    t0: float = 0.0  # s, time of the priors
+    latency_s: float = 0.5  # wall s of silence after which a robot is not waited for
+    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
+    filter_options: dict = field(default_factory=dict)  # extra FilterSettings fields
+
+    def __post_init__(self) -> None:
+        from occtrack.errors import InputError
+        from server.planner_service import PREFIX_PATTERN, TEAM_PATTERN
+
+        if not PREFIX_PATTERN.match(self.prefix):
+            raise InputError(f"--prefix: {self.prefix!r} must be key chunks separated by '/'")
+        if not TEAM_PATTERN.match(self.team):
+            raise InputError(f"--team: {self.team!r} must be letters, digits, '_', '.', '-'")
+        if self.method not in ("pfuclt", "naive"):
+            raise InputError(f"--method: {self.method!r} is not pfuclt or naive")
+        if not self.latency_s > 0:
+            raise InputError(f"--latency: must be > 0 s, got {self.latency_s}")
+        if self.particles < 1:
+            raise InputError(f"--particles: must be >= 1, got {self.particles}")
+
+
+@dataclass
+class EstimatorStats:
+    messages: int = 0
+    iterations: int = 0
+    late: int = 0
+    last_late: tuple | None = None  # (kind, robot, t, newest processed t) of the newest late message
+    errors: dict[str, int] = field(default_factory=dict)
+
+    def count_error(self, code: str) -> None:
+        self.errors[code] = self.errors.get(code, 0) + 1
+
+
+def load_team(meta_path: Path, map_path: Path):
+    """``(DatasetMeta, {landmark id: (x, y)})`` from ``meta.json`` and ``landmarks.csv``."""
+    from occtrack.pfuclt.dataset import read_meta, read_table
+
+    meta = read_meta(Path(meta_path))
+    table = read_table(Path(map_path), "landmarks.csv")
+    landmarks = {int(i): (float(x), float(y)) for i, x, y in zip(table["id"], table["x"], table["y"])}
+    return meta, landmarks
+
+
+class EstimatorService:
+    """Robot ``settings.robot``'s PF-UCLT instance behind Zenoh. Use as a context manager."""
+
+    def __init__(self, zenoh_settings: ZenohSettings, settings: EstimatorSettings, meta, landmarks: dict[int, tuple[float, float]]) -> None:
+        from occtrack.errors import InputError
+
+        if settings.robot not in meta.robots:
+            raise InputError(f"--robot: {settings.robot} is not in the team {list(meta.robots)} of meta.json")
+        self.zenoh_settings = zenoh_settings
+        self.settings = settings
+        self.meta, self.landmarks = meta, landmarks
+        self.robot_ids = tuple(meta.robots)
+        self._index = {r: i for i, r in enumerate(self.robot_ids)}
+        self.stats = EstimatorStats()
+        self.filter = self._make_filter()
+        self._lock = threading.Condition()
+        self._pending: dict[float, list] = {}  # t -> [(index, kind, message)]
+        self._watermark = {r: -np.inf for r in self.robot_ids}  # newest t per robot
+        self._heard: dict[int, float] = {}  # wall time of each robot's newest message
+        self._next_seq = {r: 0 for r in self.robot_ids}  # next seq expected per robot
+        self._early: dict[int, dict[int, float]] = {r: {} for r in self.robot_ids}  # seq -> t, ahead of a gap
+        self._first_arrival: float | None = None
+        self._last_t = -np.inf  # newest processed iteration
+        self._stopping = threading.Event()
+        self._session = None
+        self._entities: list[Any] = []
+        self._publisher = None
+        self._worker: threading.Thread | None = None
+        self._closed = False
+
+    def _make_filter(self):
+        from occtrack.pfuclt.filter import PFUCLT
+        from occtrack.pfuclt.runner import make_settings
+
+        s = self.settings
+        return PFUCLT(self.meta, self.landmarks, make_settings(s.method, s.particles, **s.filter_options), np.random.default_rng(s.seed), t0=s.t0)
+
+    @property
+    def base(self) -> str:
+        return f"{self.settings.prefix}/{self.settings.team}/robot"
+
+    def start(self) -> "EstimatorService":
+        self._session = open_session(self.zenoh_settings)
+        try:
+            for leaf in (*LEAVES, SYNC):
+                self._entities.append(self._session.declare_subscriber(f"{self.base}/*/{leaf}", self._callback(leaf)))
+            self._publisher = self._session.declare_publisher(f"{self.base}/{self.settings.robot}/estimate", encoding=ENCODING)
+            self._entities.append(self._publisher)
+            self._entities.append(self._session.liveliness().declare_token(f"{self.base}/{self.settings.robot}/alive/estimator"))
+            self._worker = threading.Thread(target=self._run, name="occtrack-estimator-worker", daemon=True)
+            self._worker.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    @property
+    def session(self):
+        return self._session
+
+    def close(self, join_timeout_s: float = 10.0) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stopping.set()
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+        with self._lock:
+            self._lock.notify_all()
+        if self._worker is not None and self._worker is not threading.current_thread():
+            self._worker.join(join_timeout_s)
+        if self._session is not None:
+            try:
+                self._session.close()
+            except Exception:
+                pass
+
+    def __enter__(self) -> "EstimatorService":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _callback(self, leaf: str):
+        def on_sample(sample) -> None:
+            try:
+                self._on_sample(leaf, sample)
+            except SchemaError as exc:
+                self.stats.count_error(exc.code)
+                try:
+                    self._session.put(f"{self.base}/{self.settings.robot}/error", exc.payload(), encoding=ENCODING)
+                except Exception:
+                    pass
+            except Exception:
+                log.exception("estimator callback failed")
+
+        return on_sample
+
+    def _on_sample(self, leaf: str, sample) -> None:
+        key = str(sample.key_expr)
+        check_encoding(sample.encoding)
+        message = decode_robot_message(leaf, sample.payload.to_bytes(), self.settings.max_payload_bytes)
+        if key != f"{self.base}/{message.robot}/{leaf}":
+            raise SchemaError("bad_key", f"robot: {message.robot} does not match the key {key[:120]!r}")
+        if message.robot not in self._index:
+            raise SchemaError("out_of_range", f"robot: {message.robot} is not in the team {list(self.robot_ids)}")
+        if leaf == "landmarks":
+            unknown = [int(i) for i in message.landmark_ids if int(i) not in self.landmarks]
+            if unknown:
+                raise SchemaError("out_of_range", f"observations: landmark {unknown[0]} is not in the map")
+        now = time.monotonic()
+        with self._lock:
+            self.stats.messages += 1
+            if self._first_arrival is None:
+                self._first_arrival = now
+            self._advance(message)
+            self._heard[message.robot] = now
+            if leaf == SYNC:
+                self._lock.notify()
+                return
+            t = message.t
+            if t <= self._last_t:  # its iteration already ran: fuse it into the next one
+                self.stats.late += 1
+                self.stats.last_late = (leaf, message.robot, message.t, self._last_t)
+                t = min(self._pending) if self._pending else np.nextafter(self._last_t, np.inf)
+            self._pending.setdefault(t, []).append((self._index[message.robot], leaf, message))
+            self._lock.notify()
+
+    def _advance(self, message) -> None:
+        """Move the robot's watermark: to ``t`` for a message without ``seq``; with ``seq``,
+        only over the messages whose predecessors have all arrived (the order across keys)."""
+        robot = message.robot
+        if message.seq is None:
+            self._watermark[robot] = max(self._watermark[robot], message.t)
+            return
+        if message.seq < self._next_seq[robot]:  # the robot restarted its counter
+            self._next_seq[robot] = message.seq
+            self._early[robot].clear()
+        early = self._early[robot]
+        early[message.seq] = message.t
+        while self._next_seq[robot] in early:
+            self._watermark[robot] = max(self._watermark[robot], early.pop(self._next_seq[robot]))
+            self._next_seq[robot] += 1
+
+    # ------------------------------------------------------------------ worker
+
+    def _ready(self, t: float, now: float) -> bool:
+        for robot in self.robot_ids:
+            if self._watermark[robot] > t:
+                continue
+            last = self._heard.get(robot, self._first_arrival)
+            if now - last < self.settings.latency_s:
+                return False
+        return True
+
+    def _next_step(self, timeout_s: float):
+        with self._lock:
+            if not self._pending:
+                self._lock.wait(timeout_s)
+            if self._stopping.is_set() or not self._pending:
+                return None
+            t = min(self._pending)
+            if not self._ready(t, time.monotonic()):
+                self._lock.wait(min(timeout_s, 0.02))
+                return None
+            rows = self._pending.pop(t)
+            self._last_t = t
+            heard = tuple(None if not np.isfinite(self._watermark[r]) else float(self._watermark[r]) for r in self.robot_ids)
+            return t, rows, heard, self.stats.late
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                step = self._next_step(0.1)
+                if step is not None:
+                    self._iterate(*step)
+            except Exception:
+                log.exception("estimator iteration failed")
+
+    def _iterate(self, t: float, rows: list, heard: tuple, late: int) -> None:
+        from occtrack.pfuclt.filter import StepInput
+
+        rows = sorted(rows, key=lambda row: row[0])  # team order, arrival order within a robot
+        odometry = [(n, m.values) for n, kind, m in rows if kind == "odom"]
+        lm = [(n, m) for n, kind, m in rows if kind == "landmarks" and len(m.landmark_ids)]
+        tg = [(n, m) for n, kind, m in rows if kind == "target"]
+        inp = StepInput(
+            t=float(t),
+            odometry=odometry,
+            lm_robot=np.concatenate([np.full(len(m.landmark_ids), n, dtype=np.int64) for n, m in lm]) if lm else np.zeros(0, dtype=np.int64),
+            lm_id=np.concatenate([m.landmark_ids for _, m in lm]) if lm else np.zeros(0, dtype=np.int64),
+            lm_z=np.concatenate([m.values[:, :2] for _, m in lm]) if lm else np.zeros((0, 2)),
+            lm_cov=np.concatenate([m.values[:, 2:] for _, m in lm]) if lm else np.zeros((0, 3)),
+            tg_robot=np.array([n for n, _ in tg], dtype=np.int64),
+            tg_z=np.array([m.values[:3] for _, m in tg]).reshape(-1, 3),
+            tg_var=np.array([m.values[3:] for _, m in tg]).reshape(-1, 3),
+        )
+        result = self.filter.step(inp)
+        obj = np.asarray(self.filter.obj, dtype=float)
+        cov = np.cov(obj.T) if len(obj) > 1 else np.zeros((3, 3))
+        estimate = EstimateMessage(float(t), self.settings.robot, self.robot_ids, np.asarray(result.robots, dtype=float),
+                                   np.asarray(result.target, dtype=float), 0.5 * (cov + cov.T), bool(result.updated), late, heard)
+        self.stats.iterations += 1
+        self._publisher.put(estimate.encode())
+
+
+def serve(zenoh_settings: ZenohSettings, settings: EstimatorSettings, meta, landmarks, stop: threading.Event, on_ready=None) -> EstimatorStats:
+    with EstimatorService(zenoh_settings, settings, meta, landmarks) as service:
+        if on_ready is not None:
+            on_ready(service)
+        while not stop.wait(0.2):
+            pass
+    return service.stats
