@@ -94,18 +94,50 @@ def _no_service(parser: argparse.ArgumentParser) -> int:
     return 2
 
 
-def _serve_until_signal(run) -> Any:
-    """Run ``run(stop)`` with SIGINT and SIGTERM setting ``stop``; handlers restored after."""
-    import signal
-    import threading
+class SignalStop:
+    """A stop flag that signal handlers may set: ``threading.Event.set`` takes a plain lock,
+    and a handler that runs while the main thread holds it (inside ``Event.wait``), or a
+    second signal arriving during the first handler, deadlocks the process. Here the
+    handler only assigns a boolean and ``wait`` polls."""
 
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        return run(stop)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout: float) -> bool:
+        import time
+
+        deadline = time.monotonic() + timeout
+        while not self._set and time.monotonic() < deadline:
+            time.sleep(min(0.02, timeout))
+        return self._set
+
+
+def _serve_until_signal(run) -> Any:
+    """Run ``run(stop)`` with SIGINT and SIGTERM setting ``stop`` (a :class:`SignalStop`).
+
+    The first signal starts the shutdown and makes both signals ignored from then on: a
+    second one (a double Ctrl-C, or ``timeout`` forwarding the signal ``pkill`` also sent)
+    must neither interrupt the close nor, once Python's finalisation has put the default
+    handlers back, kill the process with a non-zero status. The close itself is bounded.
+    """
+    import signal
+
+    stop = SignalStop()
+
+    def on_signal(signum, frame) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    return run(stop)
 
 
 def run_estimator(args: argparse.Namespace) -> int:
@@ -138,9 +170,7 @@ def run_estimator(args: argparse.Namespace) -> int:
 
 def run_planner(args: argparse.Namespace) -> int:
     import logging
-    import signal
     import sys
-    import threading
 
     from server.config import service_settings
     from server.planner_service import ServiceSettings, serve
@@ -155,27 +185,17 @@ def run_planner(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect)
-    stop = threading.Event()
-
-    def on_signal(signum, frame) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def on_ready(service) -> None:
         endpoints = args.listen or (["(from --config)"] if args.config else ["tcp/127.0.0.1:7447"])
         print(f"occtrack planner service: prefix {settings.prefix}, listening on {', '.join(endpoints)}, zid {service.session.zid()}", flush=True)
 
     try:
-        try:
-            stats = serve(zenoh_settings, settings, stop, on_ready)
-        except ConnectionError as exc:  # e.g. the listen port is in use
-            from occtrack.errors import InputError
+        stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, stop, on_ready))
+    except ConnectionError as exc:  # e.g. the listen port is in use
+        from occtrack.errors import InputError
 
-            raise InputError(f"planner service: {exc}") from None
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        raise InputError(f"planner service: {exc}") from None
     errors = ", ".join(f"{code} {count}" for code, count in sorted(stats.errors.items())) or "none"
     print(
         f"occtrack planner service stopped: {stats.replies} plan replies, {stats.cmds} cmds, "

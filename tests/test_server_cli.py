@@ -68,6 +68,26 @@ def test_service_subprocess_serves_and_stops_on_signal(signum):
         process.stderr.close()
 
 
+def test_a_burst_of_signals_still_stops_cleanly():
+    """Signals arriving while the main thread waits, and during the handler itself, once
+    deadlocked the service inside threading.Event; it must exit 0 promptly."""
+    process, _ = start_service()
+    try:
+        started = time.monotonic()
+        for _ in range(20):
+            process.send_signal(signal.SIGINT)
+            time.sleep(0.001)
+        code = process.wait(timeout=10.0)
+        assert code == 0 and time.monotonic() - started < 5.0
+        assert "Traceback" not in process.stderr.read()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10)
+        process.stdout.close()
+        process.stderr.close()
+
+
 def test_unsafe_listen_endpoint_is_refused():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     result = subprocess.run(
