@@ -23,6 +23,17 @@ COMMAND_MODULES = (
 )
 
 
+def command_group(subparsers, name: str, help: str, metavar: str = "TARGET"):
+    """The sub-command list of the parent command ``name`` (``bench``, ``experiment``, ...),
+    created by whichever module asks first, so that several modules add targets to one parent."""
+    parent = subparsers.choices.get(name)
+    if parent is None:
+        parent = subparsers.add_parser(name, help=help)
+        parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
+        parent.occtrack_group = parent.add_subparsers(dest=f"{name}_target", metavar=metavar)
+    return parent.occtrack_group
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="occtrack",

@@ -62,13 +62,9 @@ def _register_estimator(services) -> None:
 
 def _register_bench(subparsers) -> None:
     """``occtrack bench service``, attached to the ``bench`` command of occtrack.commands.bench."""
-    bench = subparsers.choices.get("bench")
-    if bench is None:
-        bench = subparsers.add_parser("bench", help="benchmarks (not timed tests)")
-        bench.set_defaults(handler=lambda args: (bench.print_help(), 2)[1])
-    nested = next((a for a in bench._actions if isinstance(a, argparse._SubParsersAction)), None)
-    if nested is None:
-        nested = bench.add_subparsers(dest="bench_target", metavar="TARGET")
+    from occtrack.cli import command_group
+
+    nested = command_group(subparsers, "bench", "benchmarks that print figures (not timed tests)")
     b = nested.add_parser(
         "service",
         help="round trip of `plan` over loopback Zenoh beside the in-process planner, and throughput with 10 teams",

@@ -1,7 +1,7 @@
 """``occtrack bench TARGET``: benchmarks that print figures (speed goals live here, not in tests).
 
-This module owns the ``bench`` parent command; ``planner`` is defined here and other modules
-(``occtrack.pfuclt.commands``, ...) attach their targets to the same sub-parser list.
+``planner`` is defined here; other modules (``occtrack.pfuclt.commands``,
+``server.commands``) attach their targets to the same parent (:func:`occtrack.cli.command_group`).
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    bench = subparsers.add_parser("bench", help="benchmarks that print figures (not timed tests)")
-    bench.set_defaults(handler=lambda args: (bench.print_help(), 2)[1])
-    targets = bench.add_subparsers(dest="bench_target", metavar="TARGET")
+    from occtrack.cli import command_group
+
+    targets = command_group(subparsers, "bench", "benchmarks that print figures (not timed tests)")
     planner = targets.add_parser(
         "planner",
         help="time of a full MPC step against the team size, IPOPT as reference",

@@ -1,8 +1,8 @@
 """``occtrack experiment NAME``: the papers' experiments, each writing JSON, Markdown and figures.
 
-This module owns the ``experiment`` parent command and defines the planner experiments of
-Hausman et al. 2016 (``table1``, ``fig4``, ``fig6``, ``fig7``); other modules
-(``occtrack.pfuclt.commands``) attach theirs to the same sub-parser list.
+The planner experiments of Hausman et al. 2016 (``table1``, ``fig4``, ``fig6``, ``fig7``)
+are defined here; other modules (``occtrack.pfuclt.commands``) attach theirs to the same
+parent (:func:`occtrack.cli.command_group`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ PLANNER_EXPERIMENTS = {
 
 
 def register(subparsers) -> None:
-    parent = subparsers.add_parser("experiment", help="the papers' experiments (JSON, Markdown, figures)")
-    parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
-    names = parent.add_subparsers(dest="experiment", metavar="NAME")
+    from occtrack.cli import command_group
+
+    names = command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
     for name, description in PLANNER_EXPERIMENTS.items():
         sub = names.add_parser(name, help=description, description=description)
         sub.add_argument("--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)")
