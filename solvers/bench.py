@@ -50,7 +50,7 @@ def record_cases(n: int, horizon: int, steps: int, seed: int) -> tuple[list[Benc
     plan = planner.plan
 
     def recording_plan(mean, cov, t):
-        start = np.clip(planner._shift(planner._w), planner.lower, planner.upper)
+        start = planner.warm_start()
         result = plan(mean, cov, t)
         cases.append(BenchCase(mean.copy(), cov.copy(), start, result.stats.cost, result.stats.solve_ms, result.stats.iterations))
         return result
@@ -75,10 +75,10 @@ def reference_solver(problem, kind: str):
             "ipopt.max_iter": 300,
         }
         return ca.nlpsol("ipopt_reference", "ipopt", nlp, options)
-    from solvers.mpc import _casadi_sqp
+    from solvers.mpc import casadi_sqp_solver
     from solvers.sqp import SQPSettings
 
-    return _casadi_sqp(problem, SQPSettings())
+    return casadi_sqp_solver(problem, SQPSettings())
 
 
 def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[str, ...]) -> dict:

@@ -56,7 +56,7 @@ class BeliefSpacePlanner:
         if options.backend == "builtin":
             self._qp = BoxQP(size, options.sqp.qp_tolerance, options.sqp.qp_max_iterations)
         elif options.backend == "casadi":
-            self._casadi = _casadi_sqp(self.problem, options.sqp)
+            self._casadi = casadi_sqp_solver(self.problem, options.sqp)
         else:
             raise ValueError(f"backend: unknown {options.backend!r} (builtin, casadi)")
         self.reset()
@@ -81,10 +81,14 @@ class BeliefSpacePlanner:
         shifted[size - b :, size - b :] = B[size - b :, size - b :]
         return shifted
 
+    def warm_start(self) -> np.ndarray:
+        """The starting point of the next plan: the previous plan shifted by one step."""
+        return np.clip(self._shift(self._w), self.lower, self.upper)
+
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         started = time.perf_counter()
         deadline = started + self.deadline_ms / 1e3 if self.deadline_ms > 0 else None
-        w = np.clip(self._shift(self._w), self.lower, self.upper)
+        w = self.warm_start()
         if self.options.carry_hessian and self._hessian is not None:
             hessian = self._shift_hessian(self._hessian)
         else:
@@ -138,7 +142,8 @@ def _numeric(values) -> tuple[float, np.ndarray]:
     return float(f), np.asarray(g).ravel()
 
 
-def _casadi_sqp(problem, settings: SQPSettings):
+def casadi_sqp_solver(problem, settings: SQPSettings):
+    """CasADi's ``sqpmethod`` with ``qpsol='osqp'`` and a limited-memory Hessian on ``problem``."""
     import casadi as ca
 
     w, p, total = problem.symbols

@@ -97,7 +97,7 @@ def test_plan_is_no_worse_than_its_warm_start_and_inside_the_bounds(backend):
     rng = np.random.default_rng(3)
     for _ in range(4):
         mean, cov = _random_belief(spec, scenario, rng)
-        warm = np.clip(np.concatenate([planner._w[9:], planner._w[-9:]]), -1, 1)
+        warm = planner.warm_start()
         plan = planner.plan(mean, cov, 0.0)
         assert np.all(np.isfinite(plan.controls)) and np.abs(plan.controls).max() <= 1.0
         assert plan.stats.cost <= float(problem.cost(warm, problem.parameters(mean, cov, 20.0))) + 1e-9

@@ -5,7 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,8 +53,6 @@ def run_grid(cells: Sequence[Cell], workers: int, on_done: Callable[[Cell, Any],
     context = multiprocessing.get_context("fork")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = {pool.submit(run_cell, cell): index for index, cell in enumerate(cells)}
-        from concurrent.futures import as_completed
-
         for future in as_completed(futures):
             index = futures[future]
             logs[index] = future.result()
@@ -79,7 +77,7 @@ def calibrate_samples(scenario: Scenario, steps: int = 25, seed: int = 0) -> tup
     model = TeamModel.from_scenario(scenario)
     log = simulate(scenario, make_planner("ours", scenario, model, planner_rng(seed)), seed, steps)
     sqp_ms = float(np.median(log.solve_ms))
-    probe = scenario.replace(planner=_with_samples(scenario.planner, 200))
+    probe = with_samples(scenario, 200)
     sampler = make_planner("random", probe, model, planner_rng(seed))
     mean = np.concatenate([log.quads_est[-1].ravel(), log.target_est[-1]])
     cov = np.diag(np.full(model.layout.dim, 1e-3))
@@ -91,11 +89,8 @@ def calibrate_samples(scenario: Scenario, steps: int = 25, seed: int = 0) -> tup
     return max(1, int(round(sqp_ms / per_candidate))), sqp_ms
 
 
-def _with_samples(planner_settings, samples: int):
+def with_samples(scenario: Scenario, samples: int) -> Scenario:
+    """``scenario`` with ``planner.samples`` set to ``samples``."""
     import dataclasses
 
-    return dataclasses.replace(planner_settings, samples=samples)
-
-
-def with_samples(scenario: Scenario, samples: int) -> Scenario:
-    return scenario.replace(planner=_with_samples(scenario.planner, samples))
+    return scenario.replace(planner=dataclasses.replace(scenario.planner, samples=samples))
