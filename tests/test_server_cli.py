@@ -146,3 +146,29 @@ def test_bench_service_is_registered_and_runs(tmp_path, capsys):
     figures = json.loads(out.read_text())
     assert figures["throughput"]["replies"] > 0 and not figures["throughput"]["failures"]
     assert figures["round_trip"]["round_trip"]["median_ms"] > 0
+
+
+def test_simulate_via_a_separately_started_service_matches_in_process(tmp_path):
+    """``occtrack simulate --via-zenoh`` against ``occtrack serve planner`` in another process."""
+    from occtrack.cli import main
+    from occtrack.sim.runlog import read_run_csv
+
+    process, endpoint = start_service()
+    try:
+        remote, local = tmp_path / "remote", tmp_path / "local"
+        args = ["simulate", "spiral", "--method", "ours", "--steps", "6", "--seed", "3", "--quiet"]
+        assert main([*args, "--via-zenoh", endpoint, "--out", str(remote)]) == 0
+        assert main([*args, "--out", str(local)]) == 0
+        a, b = read_run_csv(remote / "run_3.csv"), read_run_csv(local / "run_3.csv")
+        for column in a:
+            if column != "solve_ms":
+                assert a[column] == pytest.approx(b[column], abs=1e-9), column
+    finally:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+            process.stdout.close()
+            process.stderr.close()
