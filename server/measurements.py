@@ -28,12 +28,11 @@ import numpy as np
 from server.schema import (
     MAX_ABS_COV,
     MAX_ABS_STATE,
-    MAX_DEADLINE_MS,
-    MAX_HORIZON,
     MAX_QUADS,
     PlanRequest,
     SchemaError,
     _json_type,
+    planning_options,
     array,
     build_scenario,
     check_covariance,
@@ -115,23 +114,7 @@ class MeasurementMessage:
             if camera == body:
                 raise SchemaError("out_of_range", f"{where}body: a camera does not measure itself ({camera})")
             observations.append(Observation(camera, body, array(item["z"], f"{where}z", (3,), MAX_ABS_STATE)))
-        horizon = obj.get("horizon")
-        if horizon is not None:
-            horizon = number(horizon, "horizon", 1, MAX_HORIZON, integer=True)
-        deadline = obj.get("deadline_ms")
-        if deadline is not None:
-            deadline = number(deadline, "deadline_ms", 0.0, MAX_DEADLINE_MS)
-            if deadline <= 0.0:
-                raise SchemaError("out_of_range", f"deadline_ms: must be > 0 ms, got {deadline!r}")
-        method = obj.get("method")
-        if method is not None:
-            if not isinstance(method, str):
-                raise SchemaError("wrong_type", f"method: expected a string, got {_json_type(method)}")
-            if methods is not None and method not in set(methods):
-                raise SchemaError("unknown_method", f"method: unknown planner {method[:64]!r} (known: {', '.join(sorted(methods))})")
-        scenario = obj.get("scenario")
-        if scenario is not None and not isinstance(scenario, dict):
-            raise SchemaError("wrong_type", f"scenario: expected an object, got {_json_type(scenario)}")
+        horizon, deadline, method, scenario = planning_options(obj, methods)
         return cls(t, u, tuple(observations), init, horizon, deadline, method, scenario)
 
     def to_object(self) -> dict[str, Any]:

@@ -217,6 +217,29 @@ def _encode(obj: Mapping[str, Any]) -> bytes:
 # --------------------------------------------------------------------------------- messages
 
 
+def planning_options(obj: dict, methods) -> tuple:
+    """The optional ``horizon``, ``deadline_ms``, ``method`` and ``scenario`` of a message
+    that asks for a plan (plan requests, beliefs and measurement messages)."""
+    horizon = obj.get("horizon")
+    if horizon is not None:
+        horizon = number(horizon, "horizon", 1, MAX_HORIZON, integer=True)
+    deadline = obj.get("deadline_ms")
+    if deadline is not None:
+        deadline = number(deadline, "deadline_ms", 0.0, MAX_DEADLINE_MS)
+        if deadline <= 0.0:
+            raise SchemaError("out_of_range", f"deadline_ms: must be > 0 ms (leave it out for no deadline), got {deadline!r}")
+    method = obj.get("method")
+    if method is not None:
+        if not isinstance(method, str):
+            raise SchemaError("wrong_type", f"method: expected a string, got {_json_type(method)}")
+        if methods is not None and method not in set(methods):
+            raise SchemaError("unknown_method", f"method: unknown planner {method[:64]!r} (known: {', '.join(sorted(methods))})")
+    scenario = obj.get("scenario")
+    if scenario is not None and not isinstance(scenario, dict):
+        raise SchemaError("wrong_type", f"scenario: expected an object, got {_json_type(scenario)}")
+    return horizon, deadline, method, scenario
+
+
 @dataclass(frozen=True, eq=False)
 class PlanRequest:
     """A belief to plan on: the request of ``<prefix>/<team>/plan`` and the ``belief`` stream.
@@ -276,23 +299,7 @@ class PlanRequest:
             raise SchemaError("wrong_dimension", f"cov: expected {dim} rows (3 x {n} quadrotors + 4), got {len(obj['cov'])}")
         cov = array(obj["cov"], "cov", (dim, dim), MAX_ABS_COV)
         check_covariance(cov)
-        horizon = obj.get("horizon")
-        if horizon is not None:
-            horizon = number(horizon, "horizon", 1, MAX_HORIZON, integer=True)
-        deadline = obj.get("deadline_ms")
-        if deadline is not None:
-            deadline = number(deadline, "deadline_ms", 0.0, MAX_DEADLINE_MS)
-            if deadline <= 0.0:
-                raise SchemaError("out_of_range", f"deadline_ms: must be > 0 ms (leave it out for no deadline), got {deadline!r}")
-        method = obj.get("method")
-        if method is not None:
-            if not isinstance(method, str):
-                raise SchemaError("wrong_type", f"method: expected a string, got {_json_type(method)}")
-            if methods is not None and method not in set(methods):
-                raise SchemaError("unknown_method", f"method: unknown planner {method[:64]!r} (known: {', '.join(sorted(methods))})")
-        scenario = obj.get("scenario")
-        if scenario is not None and not isinstance(scenario, dict):
-            raise SchemaError("wrong_type", f"scenario: expected an object, got {_json_type(scenario)}")
+        horizon, deadline, method, scenario = planning_options(obj, methods)
         reset = obj.get("reset")
         if reset is not None and not isinstance(reset, bool):
             raise SchemaError("wrong_type", f"reset: expected a boolean, got {_json_type(reset)}")

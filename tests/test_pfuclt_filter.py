@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from occtrack.pfuclt import filter as flt
-from occtrack.pfuclt.dataset import Dataset, DatasetMeta, Table
+from occtrack.pfuclt.dataset import DatasetMeta, Table
 from occtrack.pfuclt.generator import GeneratorSettings, generate
 from occtrack.pfuclt.metrics import robot_errors
 from occtrack.pfuclt.runner import Drop, apply_drops, make_settings, run_filter

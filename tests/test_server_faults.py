@@ -7,10 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from server.client import PlannerClient, ServiceTimeout
-from server.measurements import measurement_message
 from server.planner_service import PlannerService
 from server.config import service_settings
 from server.schema import PlanRequest

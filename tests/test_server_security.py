@@ -5,7 +5,6 @@ every check looks at peers, replies and received samples explicitly, with bounde
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from server.certs import make_pki

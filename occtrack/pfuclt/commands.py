@@ -105,9 +105,19 @@ def register(subparsers) -> None:
                    choices=("random-acceleration", "constant-velocity"), help="object motion model")
     e.add_argument("--accel-std", type=float, default=None, metavar="M/S2",
                    help="object acceleration std (default: meta.json target_accel_std)")
-    e.add_argument("--resampling", default="low-variance", choices=("low-variance", "multinomial"))
+    e.add_argument("--resampling", default="low-variance", choices=("low-variance", "multinomial", "keep-best-half"),
+                   help="low-variance (default), multinomial, or keep-best-half (authors' code: the best half "
+                        "of the rows kept as is)")
     e.add_argument("--recovery", default="gaussian", choices=("gaussian", "box"),
                    help="how object sub-particles are redrawn when the object is seen again")
+    e.add_argument("--robot-recovery", default="landmarks", choices=("landmarks", "none"),
+                   help="landmarks (default): redraw part of a lost robot's sub-particles from its landmark "
+                        "observations; none: Algorithm 1 only")
+    e.add_argument("--object-likelihood", default="product", choices=("product", "sum"),
+                   help="combine the robots' object likelihoods as Eq. 10's product (default) or sum them "
+                        "(authors' code)")
+    e.add_argument("--reuse-messages", action="store_true",
+                   help="reuse a robot's latest observations until a newer message arrives (authors' code)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(handler=_estimate)
     _register_bench(subparsers)
@@ -117,14 +127,10 @@ def register(subparsers) -> None:
 
 
 def _register_bench(subparsers) -> None:
-    """``occtrack bench pfuclt``; joins an existing ``bench`` command if another module made one."""
-    bench = subparsers.choices.get("bench")
-    if bench is None:
-        bench = subparsers.add_parser("bench", help="benchmarks (not timed tests)")
-        bench.set_defaults(handler=lambda args: (bench.print_help(), 2)[1])
-    nested = next((a for a in bench._actions if isinstance(a, argparse._SubParsersAction)), None)
-    if nested is None:
-        nested = bench.add_subparsers(dest="bench_target", metavar="TARGET")
+    """``occtrack bench pfuclt``, under the shared ``bench`` parent."""
+    from occtrack.cli import command_group
+
+    nested = command_group(subparsers, "bench", "benchmarks that print figures (not timed tests)")
     b = nested.add_parser("pfuclt", help="PF-UCLT time per iteration and peak memory against N",
                           description="Median time per full iteration and peak memory for each N, and a linear "
                                       "fit over N, on generated datasets (occlusions on, range 3.5 m).")
@@ -193,7 +199,8 @@ def _estimate(args) -> int:
         raise InputError("--mmgo-iterations: must be non-negative")
     filter_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,
                           object_model=args.object_model, accel_std=args.accel_std, resampling=args.resampling,
-                          recovery=args.recovery)
+                          recovery=args.recovery, robot_recovery=args.robot_recovery,
+                          object_likelihood=args.object_likelihood, reuse_messages=args.reuse_messages)
     ekf_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,
                        object_model=args.ekf_object_model, accel_std=args.accel_std)
     mmgo_options = dict(odometry_model=args.odometry_model, odometry_alphas=args.odometry_alphas,

@@ -239,6 +239,10 @@ class FailureSettings:
     methods: tuple[str, ...] = ("pfuclt", "mmgo")
     seed: int = 0
     mmgo_stride: int = 1
+    robot_recovery: str = "landmarks"
+    """PF methods: ``landmarks`` (re-localise lost robots, our default) or ``none`` (Algorithm 1 only)."""
+    settle: float = 10.0
+    """Temporary failures: ``robot_error_after_median_m`` counts from this many s after a failure ends."""
 
 
 FAILURE_SCENARIOS = ("permanent-comm", "temporary-comm", "permanent-vision", "temporary-vision")
@@ -283,12 +287,18 @@ def run_failures(s: FailureSettings, progress=_noop):
             samples[scenario][failed] = {}
             for method in s.methods:
                 rob = {r: [] for r in ids}
+                after = {str(d.robot): [] for d in drops if np.isfinite(d.t1)}
                 tgt = []
                 for run in range(1 if method == "mmgo" else s.runs):
                     res = run_method(received, method, s.seed + run, particles=s.particles,
+                                     filter_options={"robot_recovery": s.robot_recovery},
                                      mmgo_options={"stride": s.mmgo_stride})
                     for r, e in robot_errors(ds, res.t, res.robots, drops).items():
                         rob[str(r)].append(e)
+                    for d in drops:
+                        if np.isfinite(d.t1):
+                            late = res.t >= d.t1 + s.settle
+                            after[str(d.robot)].append(robot_errors(ds, res.t[late], res.robots[late])[d.robot])
                     tgt.append(target_errors(ds, res.t, res.target))
                     progress()
                 rob = {r: _cat(v) for r, v in rob.items()}
@@ -297,6 +307,9 @@ def run_failures(s: FailureSettings, progress=_noop):
                 sit[method] = {"robot_error_median_m": {r: _median(e) for r, e in rob.items()},
                                "robot_error_mean_m": {r: _mean(e) for r, e in rob.items()},
                                "target_error_median_m": _median(tgt), "target_error_mean_m": _mean(tgt)}
+                if after:
+                    # Temporary failures: has each failed teammate re-localised (paper VI-B2, Fig. 9)?
+                    sit[method]["robot_error_after_median_m"] = {r: _median(_cat(v)) for r, v in after.items()}
     return report, samples
 
 

@@ -42,14 +42,9 @@ def _names(allowed):
 
 
 def _nested(subparsers):
-    parent = subparsers.choices.get("experiment")
-    if parent is None:
-        parent = subparsers.add_parser("experiment", help="reproduce the papers' experiments (JSON and figures)")
-        parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
-    nested = next((a for a in parent._actions if isinstance(a, argparse._SubParsersAction)), None)
-    if nested is None:
-        nested = parent.add_subparsers(dest="experiment_name", metavar="EXPERIMENT")
-    return nested
+    from occtrack.cli import command_group
+
+    return command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
 
 
 def _common(p, runs: int, duration: float, particles: int) -> None:
@@ -101,6 +96,8 @@ def register(subparsers) -> None:
     ff.add_argument("--methods", type=_names(("pfuclt", "mmgo", "ekf", "naive")), default=("pfuclt", "mmgo"),
                     help="comma-separated methods (default pfuclt,mmgo, the paper's comparison)")
     ff.add_argument("--mmgo-stride", type=int, default=1, metavar="K", help="mmgo node stride (default 1)")
+    ff.add_argument("--robot-recovery", default="landmarks", choices=("landmarks", "none"),
+                    help="PF methods: re-localise lost robots from their landmarks (default) or not")
     ff.set_defaults(handler=_failures)
 
 
@@ -207,7 +204,7 @@ def _failures(args) -> int:
                                                  run_failures)
 
     s = FailureSettings(duration=args.duration, runs=args.runs, particles=args.particles, methods=args.methods,
-                        seed=args.seed, mmgo_stride=args.mmgo_stride)
+                        seed=args.seed, mmgo_stride=args.mmgo_stride, robot_recovery=args.robot_recovery)
     args.out.mkdir(parents=True, exist_ok=True)
     bar = _Progress(failure_run_count(s), "pfuclt-failures", not args.no_progress)
     try:

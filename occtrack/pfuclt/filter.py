@@ -10,20 +10,27 @@ arrived for that time (the estimator never assumes all robots' data arrived):
 1. lines 5-8: robots whose odometry arrived are predicted (Property 1); the others are not
    moved at all. A robot whose odometry resumes after a gap longer than
    ``robot_lost_after`` first has its sub-particles spread by the distance it may have
-   travelled meanwhile (our choice; the paper does not say), so landmarks can re-localise it;
+   travelled meanwhile (our choice; the paper does not say);
 2. line 9: object sub-particles follow the object motion model over the elapsed time;
 3. if no observation arrived, the iteration ends here (predict only, weights unchanged);
 4. lines 11-15: each robot's sub-particles are weighted by its own landmark observations
-   (Property 3); a robot that saw no landmark keeps neutral weights;
+   (Property 3); a robot that saw no landmark keeps neutral weights. A robot whose best
+   sub-particle explains its landmarks badly is lost (after a communication or vision failure,
+   paper VI-B): part of its sub-particles is first redrawn from those observations
+   (:mod:`occtrack.pfuclt.relocalise`, our choice; ``robot_recovery="none"`` turns it off);
 5. lines 16-18: each robot's sub-particles are sorted by descending weight;
 6. lines 19-22: if some robot sees the object, object sub-particles are greedily swapped to
    maximise the product over the observing robots of the object likelihoods (Eq. 10,
-   Property 4); if nobody sees it this step is skipped. When the object is seen again after
+   Property 4; ``object_likelihood="sum"`` sums them, as the authors' code does); if nobody
+   sees it this step is skipped. When the object is seen again after
    ``object_lost_after`` s unseen, a fraction ``recovery_fraction`` of the object
    sub-particles is first redrawn around the observation (see :func:`_redraw_object`);
 7. line 23-25: particle weights combine, then normalise;
 8. line 26: resampling (low-variance by default), then the estimate: mean of the resampled
    particles (the weighted mean of X_t, whose weights are then uniform), circular for theta.
+
+With ``reuse_messages=True`` (the authors' code) a robot from which nothing arrived for this
+time stamp has its latest observations used again, until a newer message replaces them.
 
 With ``rearrange=False`` steps 5 and 6 are skipped and the object likelihood is taken on the
 rows as they are: the standard joint particle filter of Section III-B (the ``naive`` baseline).
@@ -31,17 +38,20 @@ rows as they are: the standard joint particle filter of Section III-B (the ``nai
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from occtrack.pfuclt.likelihood import landmark_loglik, object_loglik_matrix, object_loglik_pairs
+from occtrack.pfuclt.likelihood import (OBJECT_LIKELIHOODS, landmark_loglik, object_loglik_matrix,
+                                        object_loglik_pairs)
 from occtrack.pfuclt.motion import (OBJECT_MODELS, ODOMETRY_MODELS, VelocityRegressor, random_acceleration,
                                     sample_odometry, wrap_angle)
 from occtrack.pfuclt.rearrange import greedy_swap, sort_descending
+from occtrack.pfuclt.relocalise import lost_robots, reset_poses
 from occtrack.pfuclt.resample import RESAMPLERS, resample
 
 RECOVERY_MODES = ("gaussian", "box")
+ROBOT_RECOVERY_MODES = ("landmarks", "none")
 
 
 @dataclass(frozen=True)
@@ -62,7 +72,12 @@ class FilterSettings:
     velocity_window: int = 10
     """Number of recent object estimates in the velocity regression (constant-velocity)."""
     resampling: str = "low-variance"
-    """``low-variance`` (paper's suggestion) or ``multinomial``."""
+    """``low-variance`` (paper's suggestion), ``multinomial``, or ``keep-best-half`` (authors'
+    code: the best half of the rows is kept as is, the other half drawn multinomially)."""
+    object_likelihood: str = "product"
+    """``product`` over the observing robots (Eq. 10, the paper) or ``sum`` (authors' code)."""
+    reuse_messages: bool = False
+    """Reuse a robot's latest observations while nothing newer arrived (authors' code)."""
     rearrange: bool = True
     """Sort and swap sub-particles (PF-UCLT); ``False`` gives the naive joint PF."""
     object_lost_after: float = 0.5
@@ -79,6 +94,16 @@ class FilterSettings:
     """Assumed top speed, m/s, for that spread (std = speed x gap)."""
     robot_max_turn_rate: float = 1.0
     """Assumed top turn rate, rad/s, for that spread."""
+    robot_recovery: str = "landmarks"
+    """``landmarks``: redraw part of a lost robot's sub-particles from its landmark
+    observations (sensor resetting, our choice for paper VI-B's recovery); ``none``: off."""
+    robot_lost_maha: float = 13.8
+    """A robot is lost when its best sub-particle's Mahalanobis distance squared per landmark
+    observation exceeds this (13.8: the chi-square 99.9 % point with 2 degrees of freedom)."""
+    robot_recovery_fraction: float = 0.5
+    """Fraction of a lost robot's sub-particles redrawn (as for the object: half)."""
+    robot_recovery_heading_std: float = 0.05
+    """Heading noise, rad, of a reset from a single landmark (which keeps each row's heading)."""
 
     def __post_init__(self):
         if self.particles < 1:
@@ -86,11 +111,16 @@ class FilterSettings:
         for value, allowed, what in ((self.odometry_model, ODOMETRY_MODELS, "odometry model"),
                                      (self.object_model, OBJECT_MODELS, "object model"),
                                      (self.resampling, RESAMPLERS, "resampling"),
-                                     (self.recovery, RECOVERY_MODES, "recovery")):
+                                     (self.recovery, RECOVERY_MODES, "recovery"),
+                                     (self.robot_recovery, ROBOT_RECOVERY_MODES, "robot recovery"),
+                                     (self.object_likelihood, OBJECT_LIKELIHOODS, "object likelihood")):
             if value not in allowed:
                 raise ValueError(f"unknown {what} {value!r}; choose one of {allowed}")
-        if not 0.0 <= self.recovery_fraction <= 1.0:
-            raise ValueError("recovery_fraction must be in [0, 1]")
+        for name in ("recovery_fraction", "robot_recovery_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not self.robot_lost_maha > 0.0:
+            raise ValueError(f"robot_lost_maha must be positive, got {self.robot_lost_maha}")
 
 
 AUTHORS_LINEAR_STD_ALPHAS = (0.015, 0.1, 0.5, 0.001)
@@ -162,6 +192,10 @@ class PFUCLT:
         self.velocity = VelocityRegressor(settings.velocity_window, max_age=settings.object_lost_after)
         self.log_weight_mean = 0.0
         """log of the mean unnormalised weight at the last full iteration (Section V-A's W / M)."""
+        self.resets = np.zeros(N, dtype=np.int64)
+        """How many times each robot was re-localised from its landmarks."""
+        self._messages: dict[int, tuple] = {}
+        """Latest observations per robot index, for ``reuse_messages``."""
 
     # ------------------------------------------------------------------ prediction
 
@@ -252,6 +286,41 @@ class PFUCLT:
         est[:, 2] = np.arctan2(np.sin(self.robots[..., 2]).mean(axis=0), np.cos(self.robots[..., 2]).mean(axis=0))
         return est, self.obj.mean(axis=0)
 
+    def _reuse_messages(self, inp: StepInput) -> StepInput:
+        """Authors' code: robots heard from now replace their buffered observations; the
+        buffered observations of the robots not heard from are used again."""
+        heard = {n for n, _ in inp.odometry} | set(inp.lm_robot.tolist()) | set(inp.tg_robot.tolist())
+        for n in heard:
+            lm, tg = inp.lm_robot == n, inp.tg_robot == n
+            self._messages[n] = (inp.lm_id[lm], inp.lm_z[lm], inp.lm_cov[lm], inp.tg_z[tg], inp.tg_var[tg])
+        stale = [n for n in sorted(self._messages) if n not in heard]
+        if not inp.has_observations or not stale:
+            return inp
+        parts = [(n, *self._messages[n]) for n in stale]
+        cat = np.concatenate
+        return replace(
+            inp,
+            lm_robot=cat([inp.lm_robot] + [np.full(len(p[1]), p[0], dtype=np.int64) for p in parts]),
+            lm_id=cat([inp.lm_id] + [p[1] for p in parts]), lm_z=cat([inp.lm_z] + [p[2] for p in parts]),
+            lm_cov=cat([inp.lm_cov] + [p[3] for p in parts]),
+            tg_robot=cat([inp.tg_robot] + [np.full(len(p[4]), p[0], dtype=np.int64) for p in parts]),
+            tg_z=cat([inp.tg_z] + [p[4] for p in parts]), tg_var=cat([inp.tg_var] + [p[5] for p in parts]))
+
+    def _relocalise(self, inp: StepInput, lm_xy: np.ndarray, logw: np.ndarray) -> np.ndarray:
+        """Sensor resetting of lost robots (:mod:`occtrack.pfuclt.relocalise`); returns line 13's weights."""
+        s = self.settings
+        lost = lost_robots(logw, inp.lm_robot, s.robot_lost_maha)
+        k = int(round(s.robot_recovery_fraction * self.robots.shape[0]))
+        if len(lost) == 0 or k == 0:
+            return logw
+        for n in lost:
+            obs = inp.lm_robot == n
+            rows = self.rng.choice(self.robots.shape[0], size=k, replace=False)
+            self.robots[rows, n, :] = reset_poses(self.robots[rows, n, :], lm_xy[obs], inp.lm_z[obs],
+                                                  inp.lm_cov[obs], s.robot_recovery_heading_std, self.rng)
+            self.resets[n] += 1
+        return landmark_loglik(self.robots, inp.lm_robot, lm_xy, inp.lm_z, inp.lm_cov)
+
     def step(self, inp: StepInput) -> StepResult:
         """One iteration of Algorithm 1 at time ``inp.t`` with what arrived for it."""
         t = float(inp.t)
@@ -259,29 +328,35 @@ class PFUCLT:
         self._predict_object(dt)
         self.t = t
         self._predict_robots(t, inp.odometry)
+        if self.settings.reuse_messages:
+            inp = self._reuse_messages(inp)
         if not inp.has_observations:
             est, tgt = self._estimate()
             return StepResult(t, est, tgt, False)
 
+        s = self.settings
         lm_xy = self._landmark_xy(inp.lm_id)
         logw = landmark_loglik(self.robots, inp.lm_robot, lm_xy, inp.lm_z, inp.lm_cov)   # lines 11-15
+        if s.robot_recovery == "landmarks" and len(inp.lm_robot):
+            logw = self._relocalise(inp, lm_xy, logw)
         seen = len(inp.tg_robot) > 0
-        if self.settings.rearrange:
+        if s.rearrange:
             self.robots, logw, _ = sort_descending(self.robots, logw)                    # lines 16-18
             if seen:
-                if t - self.last_seen > self.settings.object_lost_after:
+                if t - self.last_seen > s.object_lost_after:
                     self._redraw_object(inp)
-                ll = object_loglik_matrix(self.robots, self.obj, inp.tg_robot, inp.tg_z, inp.tg_var)
+                ll = object_loglik_matrix(self.robots, self.obj, inp.tg_robot, inp.tg_z, inp.tg_var,
+                                          s.object_likelihood)
                 perm = greedy_swap(ll)                                                    # lines 19-21
                 self.obj = self.obj[perm]
                 logw_obj = ll[np.arange(len(perm)), perm]                                 # line 22
             else:
                 logw_obj = 0.0
         else:
-            if seen and t - self.last_seen > self.settings.object_lost_after:
+            if seen and t - self.last_seen > s.object_lost_after:
                 self._redraw_object(inp)
-            logw_obj = (object_loglik_pairs(self.robots, self.obj, inp.tg_robot, inp.tg_z, inp.tg_var)
-                        if seen else 0.0)
+            logw_obj = (object_loglik_pairs(self.robots, self.obj, inp.tg_robot, inp.tg_z, inp.tg_var,
+                                            s.object_likelihood) if seen else 0.0)
         logwbar = logw_obj + logw.sum(axis=1)                                             # line 23
         top = logwbar.max()
         w = np.exp(logwbar - top)

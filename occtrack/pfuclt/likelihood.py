@@ -5,11 +5,26 @@ covariance, the object (x, y, z) with diagonal variances (z is height above the 
 does not depend on the robot's pose). Likelihoods are Gaussian and kept as logarithms without
 their normalising constants: these are equal for every sub-particle of one observation and
 cancel in the sorting, the argmax of line 20 and the normalisation of line 25.
+
+Several robots' object likelihoods combine as Eq. 10's product (``combine="product"``, the
+paper) or, as in the authors' code, as a sum of the unnormalised likelihoods (``"sum"``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+OBJECT_LIKELIHOODS = ("product", "sum")
+
+
+def _combine(per_robot: np.ndarray, combine: str) -> np.ndarray:
+    """Log of the product (sum of logs) or of the sum (log-sum-exp) over axis 0."""
+    if combine == "product":
+        return per_robot.sum(axis=0)
+    if combine == "sum":
+        top = per_robot.max(axis=0)
+        return top + np.log(np.exp(per_robot - top).sum(axis=0))
+    raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
 
 
 def landmark_loglik(robots: np.ndarray, robot_idx: np.ndarray, lm_xy: np.ndarray, z: np.ndarray,
@@ -41,10 +56,9 @@ def landmark_loglik(robots: np.ndarray, robot_idx: np.ndarray, lm_xy: np.ndarray
 
 
 def object_loglik_pairs(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
-                        var: np.ndarray) -> np.ndarray:
+                        var: np.ndarray, combine: str = "product") -> np.ndarray:
     """Line 22 on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,)."""
-    M = robots.shape[0]
-    out = np.zeros(M)
+    per = np.zeros((max(len(robot_idx), 1), robots.shape[0]))
     for j, n in enumerate(robot_idx):
         p = robots[:, n, :]
         rx, ry = obj[:, 0] - p[:, 0], obj[:, 1] - p[:, 1]
@@ -52,12 +66,12 @@ def object_loglik_pairs(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarr
         ex = z[j, 0] - (c * rx + s * ry)
         ey = z[j, 1] - (c * ry - s * rx)
         ez = z[j, 2] - obj[:, 2]
-        out -= 0.5 * (ex * ex / var[j, 0] + ey * ey / var[j, 1] + ez * ez / var[j, 2])
-    return out
+        per[j] = -0.5 * (ex * ex / var[j, 0] + ey * ey / var[j, 1] + ez * ez / var[j, 2])
+    return _combine(per, combine)
 
 
 def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
-                         var: np.ndarray) -> np.ndarray:
+                         var: np.ndarray, combine: str = "product") -> np.ndarray:
     """The (M, M) matrix ``LL[m, m'] = sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m'], O})`` (line 20).
 
     For robot pose (p, theta) and object o, the error in the robot frame is
@@ -66,14 +80,19 @@ def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndar
     ``A = R D^-1 R^T``: a quadratic form in o. Expanding it,
     ``LL = G F^T`` with object features ``F = [1, ox, oy, ox^2, ox oy, oy^2, oz, oz^2]`` (M, 8)
     and per-row coefficients ``G`` (M, 8) summed over the observing robots: one (M, 8) x (8, M)
-    product whatever N, and no (M, M, 3) temporaries.
+    product whatever N, and no (M, M, 3) temporaries. With ``combine="sum"`` each robot's
+    (M, M) matrix is made from its own coefficients and the likelihoods are summed.
     """
     M = robots.shape[0]
     # Centre coordinates on the object cloud so the expanded form does not lose digits.
     centre = obj.mean(axis=0)
     o = obj - centre
-    G = np.zeros((M, 8))
+    if combine not in OBJECT_LIKELIHOODS:
+        raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
+    per_robot = combine == "sum"
+    Gs = np.zeros((max(len(robot_idx), 1) if per_robot else 1, M, 8))
     for j, n in enumerate(robot_idx):
+        G = Gs[j if per_robot else 0]
         p = robots[:, n, :]
         c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
         zx, zy, zz = z[j]
@@ -103,4 +122,6 @@ def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndar
     F[:, 5] = o[:, 1] * o[:, 1]
     F[:, 6] = o[:, 2]
     F[:, 7] = o[:, 2] * o[:, 2]
-    return -0.5 * (G @ F.T)
+    if not per_robot:
+        return -0.5 * (Gs[0] @ F.T)
+    return _combine(-0.5 * (Gs @ F.T), "sum")

@@ -1,10 +1,18 @@
-"""Resampling (Algorithm 1 line 26): low-variance (default) and multinomial."""
+"""Resampling (Algorithm 1 line 26): low-variance (default), multinomial, and the authors' variant.
+
+``keep-best-half`` is the authors' code (``modifiedMultinomialResampler``): the best half of the
+rows is kept as it is and only the other half is drawn multinomially over the whole set. It is
+not unbiased (the kept half survives whatever its weight) and is offered for comparison only.
+The authors keep the first M/2 rows, which after sorting are those of the best robot
+sub-particles; here the rows are ranked by their combined weight (line 23), which is the same
+order in PF-UCLT up to the object's factor and is also defined for the naive PF.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-RESAMPLERS = ("low-variance", "multinomial")
+RESAMPLERS = ("low-variance", "multinomial", "keep-best-half")
 
 
 def _cumulative(w: np.ndarray) -> np.ndarray:
@@ -29,10 +37,21 @@ def multinomial(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.minimum(np.searchsorted(_cumulative(w), rng.random(M), side="right"), M - 1)
 
 
+def keep_best_half(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The floor(M/2) heaviest particles once each, then M - floor(M/2) multinomial draws."""
+    M = len(w)
+    half = M // 2
+    best = np.argsort(-w, kind="stable")[:half]
+    drawn = np.minimum(np.searchsorted(_cumulative(w), rng.random(M - half), side="right"), M - 1)
+    return np.concatenate([best, drawn])
+
+
 def resample(w: np.ndarray, rng: np.random.Generator, method: str = "low-variance") -> np.ndarray:
     """Indices of the particles that survive, for normalised weights ``w``."""
     if method == "low-variance":
         return low_variance(w, rng)
     if method == "multinomial":
         return multinomial(w, rng)
+    if method == "keep-best-half":
+        return keep_best_half(w, rng)
     raise ValueError(f"unknown resampling method {method!r}; choose one of {RESAMPLERS}")
