@@ -15,7 +15,6 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from occtrack.experiments.paper_values import TABLE1
 from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_samples
 from occtrack.metrics import run_metrics, summarize
