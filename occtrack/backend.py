@@ -40,10 +40,6 @@ class NumpyOps:
     def eye(n: int) -> Any:
         return np.eye(n)
 
-    @staticmethod
-    def column(items: list[Any]) -> Any:
-        return np.asarray(items, dtype=float).reshape(-1)
-
 
 class CasadiOps:
     """CasADi SX/MX/DM expressions, elementwise on scalars."""
@@ -68,9 +64,6 @@ class CasadiOps:
         if a.shape == (3, 3):  # the innovation covariance: a closed-form inverse keeps SX small
             return self._ca.mtimes(self._ca.inv(a), b)
         return self._ca.solve(a, b)
-
-    def column(self, items: list[Any]) -> Any:
-        return self._ca.vertcat(*items)
 
     def mm(self, a: Any, b: Any) -> Any:
         return self._ca.mtimes(a, b)

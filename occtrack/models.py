@@ -21,7 +21,6 @@ from functools import cached_property
 
 import numpy as np
 
-from occtrack.backend import ops_for
 from occtrack.geometry.view import ViewGeometry
 
 #: ``Measurement.camera`` of the global camera.
@@ -203,7 +202,3 @@ class TeamModel:
         u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0)
         return np.clip(u, -self.max_speed, self.max_speed)
 
-
-def as_column(x):
-    """A numpy state as a flat float vector, a CasADi one unchanged."""
-    return x if ops_for(x).symbolic else np.asarray(x, dtype=float).reshape(-1)
