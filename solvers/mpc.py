@@ -2,7 +2,8 @@
 
 Every call plans the controls of all quadrotors over the horizon by SQP on the CasADi
 problem of :mod:`solvers.problem`, warm-started from the previous plan shifted by one step
-(and, for the built-in SQP, the previous quasi-Newton matrix shifted the same way); the
+(the built-in SQP's quasi-Newton matrix starts afresh from ``2 gamma I`` unless
+``PlannerOptions.carry_hessian``; the CasADi backend also reuses the bound multipliers); the
 caller executes the first control and plans again (MPC).
 
 Guarantees: the returned controls are finite and inside the bounds. If the cost is not
