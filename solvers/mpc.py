@@ -32,7 +32,8 @@ class PlannerOptions:
     #: Availability slopes solved in turn, each warm-started from the last (Patil's continuation);
     #: empty means the scenario's ``planner.availability_slope`` alone.
     continuation: tuple[float, ...] = ()
-    #: ``"builtin"``: :mod:`solvers.sqp`; ``"casadi"``: CasADi's ``sqpmethod`` with ``qpsol='osqp'``.
+    #: ``"builtin"``: :mod:`solvers.sqp`; ``"casadi"``: CasADi's ``sqpmethod`` with ``qpsol='osqp'``
+    #: (for comparison: it has no wall-clock limit, so ``deadline_ms`` only bounds the builtin one).
     backend: str = "builtin"
     sqp: SQPSettings = field(default_factory=SQPSettings)
     #: Start each MPC step's quasi-Newton matrix from the last one, shifted (True), or afresh
