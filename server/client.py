@@ -30,7 +30,7 @@ import threading
 import time
 from typing import Any
 
-from server.config import DEFAULT_ENDPOINT, ZenohSettings, client_settings, open_session
+from server.config import DEFAULT_ENDPOINT, ZenohSettings, client_settings, open_session, undeclare_all
 from server.schema import ENCODING, PlanReply, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply
 
 log = logging.getLogger("occtrack.server.client")
@@ -307,12 +307,7 @@ class BeliefStream:
             return self._replies.popleft()
 
     def close(self) -> None:
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        self._entities.clear()
+        undeclare_all(self._entities)
         if self in self._client._streams:
             self._client._streams.remove(self)
 

@@ -209,3 +209,14 @@ def wait_for_peer(session, timeout_s: float) -> None:
         if time.monotonic() >= deadline:
             raise ConnectionError(f"no Zenoh peer or router reachable within {timeout_s:g} s")
         time.sleep(0.01)
+
+
+def undeclare_all(entities: list) -> None:
+    """Undeclare Zenoh entities (subscribers, queryables, publishers, tokens) newest first and
+    empty the list; an entity whose session is already gone raises, which is harmless here."""
+    for entity in reversed(entities):
+        try:
+            entity.undeclare()
+        except Exception:  # noqa: BLE001 - closing must go on whatever one entity says
+            pass
+    entities.clear()

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from server.config import ZenohSettings, client_settings, open_session
+from server.config import ZenohSettings, client_settings, open_session, undeclare_all
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, RobotMessage, decode_estimate
 from server.schema import ENCODING, SchemaError, decode_error_reply
 
@@ -155,12 +155,7 @@ class EstimatorClient:
             return self._estimates.popleft()
 
     def close(self) -> None:
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        self._entities.clear()
+        undeclare_all(self._entities)
         if not self._session.is_closed():
             self._session.close()
 

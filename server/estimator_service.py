@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from server.config import ZenohSettings, open_session
+from server.config import ZenohSettings, open_session, undeclare_all
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_robot_message
 from server.schema import DEFAULT_MAX_PAYLOAD_BYTES, ENCODING, SchemaError, check_encoding
 
@@ -155,12 +155,7 @@ class EstimatorService:
             return
         self._closed = True
         self._stopping.set()
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        self._entities.clear()
+        undeclare_all(self._entities)
         with self._lock:
             self._lock.notify_all()
         if self._worker is not None and self._worker is not threading.current_thread():

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from server.config import ZenohSettings, open_session
+from server.config import ZenohSettings, open_session, undeclare_all
 from server.schema import (
     DEFAULT_MAX_PAYLOAD_BYTES,
     ENCODING,
@@ -171,9 +171,7 @@ class PlannerService:
         if self._closed:
             return
         self._closed = True
-        for entity in reversed(self._entities):
-            _quietly(entity.undeclare)
-        self._entities.clear()
+        undeclare_all(self._entities)
         self._stopping.set()
         with self._cond:
             self._cond.notify_all()
