@@ -127,11 +127,32 @@ class RandomWalkTrajectory:
     start: Vec2 = setting((0.0, 0.0), unit="m", doc="start position")
 
 
-Trajectory = Figure8Trajectory | SpiralTrajectory | RandomWalkTrajectory
+@dataclass(frozen=True)
+class WaypointsTrajectory:
+    """A user's target path: ``[t, x, y]`` waypoints joined by straight lines (held at the last
+    point, or repeated with ``repeat``). In a scenario file the points come inline or from a CSV
+    file with header ``t,x,y`` (``file``, relative to the scenario file)."""
+
+    kind: str = setting("waypoints", doc="trajectory kind", choices=("waypoints",))
+    points: tuple[Vec3, ...] = setting(((0.0, 0.0, 0.0),), unit="s, m, m", doc="waypoints [t, x, y], times strictly increasing from t >= 0")
+    repeat: bool = setting(False, doc="start the path over after its last waypoint (period = last t)")
+
+    def __post_init__(self) -> None:
+        times = [p[0] for p in self.points]
+        if not times:
+            raise ValueError("points: at least one waypoint is needed")
+        if times[0] < 0 or any(b <= a for a, b in zip(times, times[1:])):
+            raise ValueError("points: times must start at t >= 0 s and increase strictly")
+        if self.repeat and times[-1] <= 0:
+            raise ValueError("repeat: needs a last waypoint time > 0 s")
+
+
+Trajectory = Figure8Trajectory | SpiralTrajectory | RandomWalkTrajectory | WaypointsTrajectory
 TRAJECTORY_KINDS: dict[str, type] = {
     "figure8": Figure8Trajectory,
     "spiral": SpiralTrajectory,
     "random_walk": RandomWalkTrajectory,
+    "waypoints": WaypointsTrajectory,
 }
 
 
@@ -224,9 +245,45 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML: {exc}") from None
     try:
+        trajectory = data.get("trajectory")
+        if isinstance(trajectory, dict) and "file" in trajectory:
+            data = {**data, "trajectory": _with_waypoints_file(trajectory, path.parent)}
         return scenario_from_mapping(data)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
+
+
+def _with_waypoints_file(trajectory: dict, base: Path) -> dict:
+    """``trajectory`` with ``file`` (a ``t,x,y`` CSV) read into ``points``."""
+    import csv
+
+    if trajectory.get("kind") != "waypoints":
+        raise InputError("trajectory.file: only for kind = \"waypoints\"")
+    if "points" in trajectory:
+        raise InputError("trajectory.file: give either points or file, not both")
+    name = trajectory["file"]
+    if not isinstance(name, str):
+        raise InputError(f"trajectory.file: expected a path string, got {name!r}")
+    csv_path = (base / name) if not Path(name).is_absolute() else Path(name)
+    try:
+        with open(csv_path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.reader(handle))
+    except OSError as exc:
+        raise InputError(f"trajectory.file: cannot read {csv_path}: {exc.strerror}") from None
+    if not rows or [c.strip() for c in rows[0]] != ["t", "x", "y"]:
+        raise InputError(f"{csv_path}: line 1: expected the header t,x,y")
+    points = []
+    for number, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != 3:
+            raise InputError(f"{csv_path}: line {number}: expected 3 values (t,x,y), got {len(row)}")
+        try:
+            points.append([float(v) for v in row])
+        except ValueError:
+            raise InputError(f"{csv_path}: line {number}: not a number in {row!r}") from None
+    rest = {k: v for k, v in trajectory.items() if k != "file"}
+    return {**rest, "points": points}
 
 
 def scenario_keys() -> list[tuple[str, str, str, str]]:
@@ -234,5 +291,6 @@ def scenario_keys() -> list[tuple[str, str, str, str]]:
     rows = [row for row in describe(Scenario) if not row[0].startswith("trajectory")]
     for kind, cls in TRAJECTORY_KINDS.items():
         rows.extend((f"{key} ({kind})", *rest) for key, *rest in describe(cls, "trajectory"))
+    rows.append(("trajectory.file (waypoints)", "(none)", "", "CSV file with header t,x,y read into points (path relative to the scenario file)"))
     return rows
 

@@ -101,3 +101,48 @@ def test_trajectories_have_the_papers_shapes():
     np.testing.assert_allclose(np.linalg.norm(np.diff(walk, axis=0), axis=1), 0.03)
     np.testing.assert_array_equal(walk, target_positions(RandomWalkTrajectory(), 200, 0.1, np.random.default_rng(5)))
     assert not np.array_equal(walk, target_positions(RandomWalkTrajectory(), 200, 0.1, np.random.default_rng(6)))
+
+
+def test_waypoint_trajectory_interpolates_and_repeats():
+    from occtrack.scenario import WaypointsTrajectory
+
+    path = WaypointsTrajectory(points=((0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (3.0, 1.0, 2.0)))
+    positions = target_positions(path, 40, 0.1, np.random.default_rng(0))
+    np.testing.assert_allclose(positions[5], [0.5, 0.0])  # t = 0.5 s, halfway along the first leg
+    np.testing.assert_allclose(positions[20], [1.0, 1.0])  # t = 2 s, halfway along the second
+    np.testing.assert_allclose(positions[40], [1.0, 2.0])  # t = 4 s, held at the last point
+    looped = target_positions(WaypointsTrajectory(points=path.points, repeat=True), 40, 0.1, np.random.default_rng(0))
+    np.testing.assert_allclose(looped[35], positions[5])  # t = 3.5 s is t = 0.5 s of the second lap
+
+
+def test_waypoints_from_a_csv_file_next_to_the_scenario(tmp_path):
+    (tmp_path / "path.csv").write_text("t,x,y\n0,0,0\n2,1,1\n")
+    (tmp_path / "mine.toml").write_text('[trajectory]\nkind = "waypoints"\nfile = "path.csv"\n')
+    scenario = load_scenario(tmp_path / "mine.toml")
+    assert scenario.trajectory.points == ((0.0, 0.0, 0.0), (2.0, 1.0, 1.0))
+    (tmp_path / "bad.csv").write_text("t,x,y\n0,0,0\n1,zero,0\n")
+    (tmp_path / "bad.toml").write_text('[trajectory]\nkind = "waypoints"\nfile = "bad.csv"\n')
+    with pytest.raises(InputError, match=r"bad.csv: line 3: not a number"):
+        load_scenario(tmp_path / "bad.toml")
+    (tmp_path / "none.toml").write_text('[trajectory]\nkind = "waypoints"\nfile = "missing.csv"\n')
+    with pytest.raises(InputError, match=r"trajectory.file: cannot read"):
+        load_scenario(tmp_path / "none.toml")
+
+
+@pytest.mark.parametrize(
+    "points, key",
+    [([[1.0, 0, 0], [0.5, 1, 1]], "trajectory.points"), ([], "trajectory.points"), ([[-1.0, 0, 0]], "trajectory.points")],
+)
+def test_bad_waypoints_are_rejected(points, key):
+    with pytest.raises(InputError) as info:
+        scenario_from_mapping({"trajectory": {"kind": "waypoints", "points": points}})
+    assert str(info.value).startswith(key + ":")
+
+
+def test_a_user_path_runs_in_closed_loop(tmp_path):
+    from occtrack.cli import main
+
+    scenario = tmp_path / "square.toml"
+    scenario.write_text('name = "square"\nsteps = 12\n[trajectory]\nkind = "waypoints"\nrepeat = true\npoints = [[0, 0, 0], [2, 0.8, 0], [4, 0.8, 0.8], [6, 0, 0.8], [8, 0, 0]]\n')
+    assert main(["simulate", str(scenario), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert (tmp_path / "out" / "run_0.csv").exists()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from occtrack.scenario import Figure8Trajectory, RandomWalkTrajectory, SpiralTrajectory, Trajectory
+from occtrack.scenario import Figure8Trajectory, RandomWalkTrajectory, SpiralTrajectory, Trajectory, WaypointsTrajectory
 
 
 def target_positions(trajectory: Trajectory, steps: int, dt: float, rng: np.random.Generator) -> np.ndarray:
@@ -23,6 +23,10 @@ def target_positions(trajectory: Trajectory, steps: int, dt: float, rng: np.rand
         heading = rng.uniform(0.0, 2.0 * np.pi, size=steps)
         steps_xy = trajectory.step_length * np.column_stack([np.cos(heading), np.sin(heading)])
         return np.vstack([np.zeros((1, 2)), np.cumsum(steps_xy, axis=0)]) + np.asarray(trajectory.start)
+    if isinstance(trajectory, WaypointsTrajectory):
+        points = np.asarray(trajectory.points, dtype=float)
+        times = t % points[-1, 0] if trajectory.repeat else t
+        return np.column_stack([np.interp(times, points[:, 0], points[:, 1]), np.interp(times, points[:, 0], points[:, 2])])
     raise TypeError(f"unknown trajectory {trajectory!r}")
 
 
