@@ -49,6 +49,18 @@ class ServiceTimeout(TimeoutError):
     """No planner service answered in time (none running, unreachable, or too slow)."""
 
 
+def pop_within(cond: threading.Condition, queue: collections.deque, timeout: float):
+    """The oldest item of ``queue`` (guarded by ``cond``), waiting up to ``timeout`` s; ``None`` if none."""
+    deadline = time.monotonic() + timeout
+    with cond:
+        while not queue:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            cond.wait(remaining)
+        return queue.popleft()
+
+
 def _wait_until(predicate, timeout_s: float, poll_s: float = 0.002) -> bool:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -297,14 +309,7 @@ class BeliefStream:
 
     def get(self, timeout: float = 1.0) -> PlanReply | None:
         """The oldest kept reply not yet returned, waiting up to ``timeout`` s; ``None`` if none."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while not self._replies:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return None
-                self._cond.wait(remaining)
-            return self._replies.popleft()
+        return pop_within(self._cond, self._replies, timeout)
 
     def close(self) -> None:
         undeclare_all(self._entities)

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from server.client import pop_within
 from server.config import ZenohSettings, client_settings, open_session, undeclare_all
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, RobotMessage, decode_estimate
 from server.schema import ENCODING, SchemaError, decode_error_reply
@@ -145,14 +146,7 @@ class EstimatorClient:
         return any(r.ok is not None for r in replies)
 
     def get(self, timeout: float = 1.0) -> EstimateMessage | None:
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while not self._estimates:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return None
-                self._cond.wait(remaining)
-            return self._estimates.popleft()
+        return pop_within(self._cond, self._estimates, timeout)
 
     def close(self) -> None:
         undeclare_all(self._entities)

@@ -50,3 +50,13 @@ def sample_belief(n_quads: int = 3, seed: int = 0, target=(0.5, 0.2, 0.1, 0.0)) 
     root = rng.normal(scale=0.01, size=(model.layout.dim, model.layout.dim))
     cov = initial_covariance(model, scenario) + root @ root.T
     return mean, 0.5 * (cov + cov.T)
+
+
+def reap(process, timeout: float = 10.0) -> None:
+    """Kill a test's child process if it still runs, wait for it and close its pipes."""
+    if process.poll() is None:
+        process.kill()
+        process.wait(timeout=timeout)
+    for stream in (process.stdin, process.stdout, process.stderr):
+        if stream is not None:
+            stream.close()

@@ -12,7 +12,7 @@ import pytest
 
 from server.client import PlannerClient
 from server.schema import PlanRequest
-from server.testing import loopback_endpoint, sample_belief
+from server.testing import loopback_endpoint, reap, sample_belief
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -61,11 +61,7 @@ def test_service_subprocess_serves_and_stops_on_signal(signum):
         err = process.stderr.read()
         assert "stopped: 1 plan replies" in err and "not_json 1" in err, err
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(timeout=10)
-        process.stdout.close()
-        process.stderr.close()
+        reap(process)
 
 
 def test_a_burst_of_signals_still_stops_cleanly():
@@ -81,11 +77,7 @@ def test_a_burst_of_signals_still_stops_cleanly():
         assert code == 0 and time.monotonic() - started < 5.0
         assert "Traceback" not in process.stderr.read()
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(timeout=10)
-        process.stdout.close()
-        process.stderr.close()
+        reap(process)
 
 
 def test_unsafe_listen_endpoint_is_refused():
@@ -127,11 +119,7 @@ def test_estimator_subprocess_serves_and_stops(tmp_path):
         assert process.wait(timeout=10.0) == 0
         assert "stopped: 2 messages, 1 iterations" in process.stderr.read()
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(timeout=10)
-        process.stdout.close()
-        process.stderr.close()
+        reap(process)
 
 
 def test_bench_service_is_registered_and_runs(tmp_path, capsys):
@@ -168,7 +156,4 @@ def test_simulate_via_a_separately_started_service_matches_in_process(tmp_path):
         try:
             process.wait(timeout=10)
         finally:
-            if process.poll() is None:
-                process.kill()
-            process.stdout.close()
-            process.stderr.close()
+            reap(process)

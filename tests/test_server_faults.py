@@ -12,7 +12,7 @@ from server.client import PlannerClient, ServiceTimeout
 from server.planner_service import PlannerService
 from server.config import service_settings
 from server.schema import PlanRequest
-from server.testing import loopback_endpoint, running_service, sample_belief
+from server.testing import loopback_endpoint, reap, running_service, sample_belief
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -48,11 +48,7 @@ def test_client_killed_mid_stream_does_not_disturb_the_service():
             child.kill()  # SIGKILL: no undeclare, no session close
             child.wait(timeout=10.0)
         finally:
-            if child.poll() is None:
-                child.kill()
-                child.wait(timeout=10.0)
-            child.stdout.close()
-            child.stderr.close()
+            reap(child)
         mean, cov = sample_belief(3)
         with PlannerClient("survivor", endpoint) as client:
             for i in range(5):
