@@ -121,6 +121,12 @@ def test_malformed_requests_get_errors_and_service_keeps_serving(service, slow):
 
 
 def test_streaming_latest_wins(service, slow):
+    """A burst faster than the planner is thinned to the latest belief; every belief the
+    service received is either planned (one ``cmd``) or counted as dropped.
+
+    The burst's publisher uses congestion control ``drop`` (docs/protocol.md), so the transport
+    may also discard some of it on a loaded machine; only a belief sent on an idle link is sure
+    to arrive, so the final one is sent after the burst has settled."""
     svc, endpoint = service
     mean, cov = sample_belief(3)
     with PlannerClient("team1", endpoint) as client, client.stream(keep=100) as stream:
@@ -128,12 +134,19 @@ def test_streaming_latest_wins(service, slow):
         for i in range(30):
             stream.put(PlanRequest.from_belief(mean, cov, float(i), method="slow-test"))
         times = []
-        while not times or times[-1] != 29.0:
-            reply = stream.get(timeout=5.0)
-            assert reply is not None, f"no cmd after {times}"
+        while (reply := stream.get(timeout=1.0)) is not None:  # the slow planner takes 0.05 s
             times.append(reply.t)
-    assert times == sorted(times) and len(times) < 30, times
-    assert svc.stats.beliefs_dropped >= 30 - len(times)
+        assert times, "no cmd for a burst of 30 beliefs"
+        stream.put(PlanRequest.from_belief(mean, cov, 30.0, method="slow-test"))
+        reply = stream.get(timeout=5.0)
+        assert reply is not None and reply.t == 30.0, reply
+        times.append(reply.t)
+    assert times == sorted(times) and len(times) < 31, times
+    stats = svc.stats
+    assert 1 + len(times) <= stats.beliefs <= 31
+    assert stats.cmds == len(times)
+    assert stats.beliefs == stats.cmds + stats.beliefs_dropped
+    assert stats.beliefs_dropped >= 1
     assert not stream.errors
 
 
