@@ -1,4 +1,4 @@
-"""``occtrack serve planner``: the Zenoh planning service (see ``docs/protocol.md``)."""
+"""``occtrack serve planner | estimator | router``: the Zenoh services (see ``docs/protocol.md``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Any
 def register(subparsers) -> None:
     serve = subparsers.add_parser(
         "serve",
-        help="run a Zenoh service (planner, estimator)",
+        help="run a Zenoh service (planner, estimator, router)",
         description="Run an occtrack service over Eclipse Zenoh. Sessions are loopback-only with scouting off unless --config says otherwise.",
     )
     services = serve.add_subparsers(dest="service", metavar="SERVICE")
@@ -30,6 +30,7 @@ def register(subparsers) -> None:
     planner.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
+    _register_router(services)
     serve.set_defaults(handler=lambda args: _no_service(serve))
     _register_bench(subparsers)
 
@@ -58,6 +59,56 @@ def _register_estimator(services) -> None:
     est.add_argument("--latency", type=float, default=0.5, metavar="S", help="wall seconds of silence after which a robot is not waited for (default 0.5)")
     _add_zenoh_options(est, "tcp/127.0.0.1:7448")
     est.set_defaults(handler=run_estimator)
+
+
+def _register_router(services) -> None:
+    router = services.add_parser(
+        "router",
+        help="a bare Zenoh router: the hub robots, estimators and stations connect to (the pip package has no zenohd)",
+        description="Run a Zenoh session in router mode and nothing else, e.g. the TLS + access-control hub of "
+        "server/configs/tls_acl_estimator_hub.json5. Stops cleanly on SIGINT or SIGTERM.",
+    )
+    _add_zenoh_options(router, DEFAULT_ROUTER_ENDPOINT)
+    router.set_defaults(handler=run_router)
+
+
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def run_router(args: argparse.Namespace) -> int:
+    """Open the router session, print one ready line, wait for a signal, close the session."""
+    import logging
+    import sys
+
+    from server.config import ZenohSettings, open_session, service_settings
+
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.config is not None:
+        settings = service_settings(args.config, args.listen, args.connect)
+    else:
+        settings = ZenohSettings(mode="router", listen=tuple(args.listen or (DEFAULT_ROUTER_ENDPOINT,)), connect=tuple(args.connect or ()))
+    if args.prefix != "occtrack":
+        print("occtrack router: --prefix has no effect on a router (it forwards every key)", file=sys.stderr, flush=True)
+
+    def run(stop) -> int:
+        try:
+            session = open_session(settings)
+        except ConnectionError as exc:
+            from occtrack.errors import InputError
+
+            raise InputError(f"router: {exc}") from None
+        try:
+            where = ", ".join(args.listen) if args.listen else ("(from --config)" if args.config else DEFAULT_ROUTER_ENDPOINT)
+            print(f"occtrack router: listening on {where}, zid {session.zid()}", flush=True)
+            while not stop.wait(0.2):
+                pass
+        finally:
+            session.close()
+        return 0
+
+    code = _serve_until_signal(run)
+    print("occtrack router stopped", file=sys.stderr, flush=True)
+    return code
 
 
 def _register_bench(subparsers) -> None:

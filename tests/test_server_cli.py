@@ -157,3 +157,37 @@ def test_simulate_via_a_separately_started_service_matches_in_process(tmp_path):
             process.wait(timeout=10)
         finally:
             reap(process)
+
+
+def test_router_subprocess_forwards_between_clients_and_stops_on_signal():
+    """``occtrack serve router``: two client-mode sessions, which only talk through a router,
+    exchange a sample through it; SIGTERM then stops it with 0."""
+    import threading
+
+    from server.config import ZenohSettings, open_session
+
+    endpoint = loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    process = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "router", "--listen", endpoint],
+                               cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = read_line(process, 30.0)
+        assert line and "occtrack router: listening on " + endpoint in line, (line, process.stderr.read() if process.poll() is not None else "")
+        client = ZenohSettings(mode="client", listen=(), connect=(endpoint,))
+        got = threading.Event()
+        received = []
+        with open_session(client) as listener, open_session(client) as talker:
+            subscriber = listener.declare_subscriber("occtrack/test/hello", lambda sample: (received.append(sample.payload.to_bytes()), got.set()))
+            publisher = talker.declare_publisher("occtrack/test/hello")
+            deadline = time.monotonic() + 5.0
+            while not publisher.matching_status.matching and time.monotonic() < deadline:
+                time.sleep(0.01)
+            publisher.put(b"through the router")
+            assert got.wait(5.0) and received == [b"through the router"]
+            subscriber.undeclare()
+            publisher.undeclare()
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=10.0) == 0
+        assert "occtrack router stopped" in process.stderr.read()
+    finally:
+        reap(process)
