@@ -2,8 +2,10 @@
 running service. Every bad request must get an error reply with the code the schema gives,
 every valid one the in-process planner's answer, and the service must keep serving.
 
-900 examples by default (batches of 1-4 requests, two thirds of them hostile: about 1,500
-hostile requests, about 15 s); ``OCCTRACK_HYPOTHESIS_EXAMPLES`` changes it. A module-level
+600 examples by default, derandomised (the same ones every run). Each example is a batch of
+a hostile request, a valid one, a hostile one and up to two more of either, so the default
+run sends at least 1,200 hostile and 600 valid requests whatever Hypothesis draws (about
+20 s); ``OCCTRACK_HYPOTHESIS_EXAMPLES`` changes the number of examples. A module-level
 counter checks the thousand at the end of the run.
 """
 
@@ -22,7 +24,7 @@ from server.schema import ERROR_CODES, PlanRequest, SchemaError, decode_error_re
 from server.testing import running_service, sample_belief
 from solvers import PLANNERS, make_planner
 
-EXAMPLES = int(os.environ.get("OCCTRACK_HYPOTHESIS_EXAMPLES", "900"))
+EXAMPLES = int(os.environ.get("OCCTRACK_HYPOTHESIS_EXAMPLES", "600"))
 SENT = {"hostile": 0, "valid": 0}
 LIMIT = 50_000
 
@@ -114,12 +116,12 @@ def schema_verdict(payload):
 
 
 hostile_messages = hostile().map(lambda h: ("hostile", h))
-# Two hostile branches to one valid: about two thirds of the requests are hostile.
-messages = st.one_of(valid_objects().map(lambda obj: ("valid", json.dumps(obj).encode())), hostile_messages, hostile_messages)
+valid_messages = valid_objects().map(lambda obj: ("valid", json.dumps(obj).encode()))
+messages = st.one_of(valid_messages, hostile_messages)
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(batch=st.lists(messages, min_size=1, max_size=4))
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(batch=st.tuples(hostile_messages, valid_messages, hostile_messages, st.lists(messages, max_size=2)).map(lambda b: [*b[:3], *b[3]]))
 def test_hostile_requests_interleaved_with_valid_ones(client, batch):
     for kind, item in batch:
         SENT[kind] += 1
@@ -143,6 +145,6 @@ def test_hostile_requests_interleaved_with_valid_ones(client, batch):
 
 def test_a_thousand_hostile_requests_were_sent():
     """Runs after the property test in this module (pytest keeps file order)."""
-    if EXAMPLES < 900:
+    if EXAMPLES < 600:
         pytest.skip("OCCTRACK_HYPOTHESIS_EXAMPLES lowered below the default")
-    assert SENT["hostile"] >= 1000 and SENT["valid"] >= 300, SENT
+    assert SENT["hostile"] >= 1000 and SENT["valid"] >= 500, SENT
