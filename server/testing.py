@@ -60,3 +60,35 @@ def reap(process, timeout: float = 10.0) -> None:
     for stream in (process.stdin, process.stdout, process.stderr):
         if stream is not None:
             stream.close()
+
+
+def wait_for(predicate, timeout: float = 5.0, poll_s: float = 0.01) -> bool:
+    """Poll ``predicate`` until it is true (returns True) or ``timeout`` s pass (False)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
+def example_config(name: str, certs, port: int, cert: str | None = None, wait: float = 3.0, folder=None):
+    """The example config ``server/configs/<name>`` rewritten for a test: its ``certs/`` paths
+    pointed at the folder ``certs`` (e.g. from :func:`server.certs.make_pki`), its client
+    certificate (``certs/robot.*`` or ``certs/robot1.*``) replaced by ``cert``, and port 7447
+    by ``port``. The file is written beside ``certs``; returns its :class:`ZenohSettings`."""
+    import re
+    from pathlib import Path
+
+    from server.config import ZenohSettings
+
+    certs = Path(certs)
+    text = (Path(__file__).resolve().parent / "configs" / name).read_text(encoding="utf-8")
+    if cert is not None:
+        text = re.sub(r"certs/robot1?\.(pem|key)", rf"certs/{cert}.\1", text)
+    text = text.replace('"certs/', f'"{Path(folder or certs)}/').replace("7447", str(port))
+    path = certs.parent / f"{cert or 'default'}-{port}-{name}"
+    path.write_text(text, encoding="utf-8")
+    return ZenohSettings(config_file=path, connect_wait_s=wait)

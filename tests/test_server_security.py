@@ -3,7 +3,6 @@ unauthorised session can neither query plan nor publish on cmd. Zenoh fails sile
 every check looks at peers, replies and received samples explicitly, with bounded waits."""
 
 import time
-from pathlib import Path
 
 import pytest
 
@@ -12,9 +11,8 @@ from server.client import PlannerClient, ServiceTimeout
 from server.config import ZenohSettings, open_session
 from server.planner_service import PlannerService
 from server.schema import PlanRequest
-from server.testing import free_port, loopback_endpoint, sample_belief
+from server.testing import example_config, free_port, loopback_endpoint, sample_belief
 
-CONFIGS = Path(__file__).resolve().parent.parent / "server" / "configs"
 
 
 @pytest.fixture(scope="module")
@@ -23,12 +21,7 @@ def pki(tmp_path_factory):
 
 
 def config(pki, name, port, cert="robot", wait=3.0, certs=None):
-    """An example config with its paths pointed at the test certificates and a free port."""
-    text = (CONFIGS / name).read_text(encoding="utf-8")
-    text = text.replace("certs/robot.", f"certs/{cert}.").replace('"certs/', f'"{certs or pki}/').replace("7447", str(port))
-    path = pki.parent / f"{cert}-{port}-{name}"
-    path.write_text(text, encoding="utf-8")
-    return ZenohSettings(config_file=path, connect_wait_s=wait)
+    return example_config(name, pki, port, cert, wait, folder=certs)
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ silently, so each check compares what arrived with a genuine control sent in the
 
 import contextlib
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +16,8 @@ from server.config import ZenohSettings, open_session
 from server.estimator_client import EstimatorClient, RobotPublisher, play_dataset
 from server.estimator_schema import EstimateMessage, RobotMessage
 from server.estimator_service import EstimatorService, EstimatorSettings
-from server.testing import free_port
+from server.testing import example_config, free_port, wait_for
 
-CONFIGS = Path(__file__).resolve().parent.parent / "server" / "configs"
 ROBOTS = (1, 2, 3)
 
 
@@ -34,12 +32,7 @@ def dataset():
 
 
 def config(pki, name, port, cert="robot1", wait=3.0):
-    """An example config with its paths pointed at the test certificates and a free port."""
-    text = (CONFIGS / name).read_text(encoding="utf-8")
-    text = text.replace("certs/robot1.", f"certs/{cert}.").replace('"certs/', f'"{pki}/').replace("7447", str(port))
-    path = pki.parent / f"{cert}-{port}-{name}"
-    path.write_text(text, encoding="utf-8")
-    return ZenohSettings(config_file=path, connect_wait_s=wait)
+    return example_config(name, pki, port, cert, wait)
 
 
 @contextlib.contextmanager
@@ -55,22 +48,13 @@ def team(pki, dataset):
         yield port, service, station
 
 
-def wait_until(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
-
 def test_team_estimates_over_mtls_and_the_station_watches(pki, dataset):
     with team(pki, dataset) as (port, service, station):
         with contextlib.ExitStack() as stack:
             pubs = {r: stack.enter_context(RobotPublisher("sec", r, config(pki, "tls_estimator_client.json5", port, f"robot{r}"))) for r in ROBOTS}
             assert all(p.wait_ready(5.0) for p in pubs.values())
             play_dataset(dataset, pubs)
-            assert wait_until(lambda: service.stats.iterations >= 3, 10.0), service.stats
+            assert wait_for(lambda: service.stats.iterations >= 3, 10.0), service.stats
         estimate = station.get(timeout=5.0)
         assert estimate is not None and estimate.robot == 2, list(station.errors)
         assert station.alive(2, timeout=2.0)
@@ -95,7 +79,7 @@ def test_robot_cannot_forge_a_teammate_and_outsiders_can_do_nothing(pki, dataset
                     session.put("occtrack/sec/robot/3/odom", odom, encoding="application/json")
                     session.put("occtrack/sec/robot/2/estimate", fake_estimate, encoding="application/json")
             robot3.put(RobotMessage("odom", 0.01, 3, np.array([0.01, 0.0, 0.0])))  # control: the genuine robot 3
-            assert wait_until(lambda: service.stats.messages > before, 5.0), "robot 3's own odometry did not arrive"
+            assert wait_for(lambda: service.stats.messages > before, 5.0), "robot 3's own odometry did not arrive"
             time.sleep(0.5)  # a window for anything the ACL let through
             assert service.stats.messages == before + 1, service.stats
             assert station.get(timeout=0.0) is None and not station.errors  # no forged estimate reached the station

@@ -15,17 +15,8 @@ from occtrack.models import TeamModel
 from server.client import PlannerClient, ServiceError, ServiceTimeout
 from server.planner_service import ServiceSettings
 from server.schema import PlanRequest, decode_error_reply
-from server.testing import loopback_endpoint, running_service, sample_belief
+from server.testing import loopback_endpoint, running_service, sample_belief, wait_for
 from solvers import PLANNERS, Plan, PlanStats, make_planner
-
-
-def wait_for(predicate, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 class SlowPlanner:
