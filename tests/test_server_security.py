@@ -8,7 +8,7 @@ import pytest
 
 from server.certs import make_pki
 from server.client import PlannerClient, ServiceTimeout
-from server.config import ZenohSettings, open_session
+from server.config import open_session
 from server.planner_service import PlannerService
 from server.schema import PlanRequest
 from server.testing import example_config, free_port, loopback_endpoint, sample_belief

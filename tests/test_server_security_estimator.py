@@ -12,7 +12,7 @@ import pytest
 
 from occtrack.pfuclt.generator import GeneratorSettings, generate
 from server.certs import make_pki
-from server.config import ZenohSettings, open_session
+from server.config import open_session
 from server.estimator_client import EstimatorClient, RobotPublisher, play_dataset
 from server.estimator_schema import EstimateMessage, RobotMessage
 from server.estimator_service import EstimatorService, EstimatorSettings
