@@ -23,10 +23,16 @@ the ball" (paper Sections I and VI-A). Our version, a factor graph solved by Lev
   between nodes ``delta`` apart the variance is ``(delta / dt) (1/2 sigma_a dt^2)^2``.
 - **Priors.** meta.json's initial poses and object position at the start node.
 
-CasADi builds the residual vector from mapped per-factor functions and differentiates it; each
-iteration solves ``(J^T J + lambda diag(J^T J)) dx = -J^T r`` with CasADi's sparse LU. The start
-point is dead reckoning from the prior, with the object placed by the first observation each
-node has. Estimates at the other time stamps are interpolated linearly between nodes. The
+Each Levenberg-Marquardt iteration solves ``(J^T J + lambda diag(J^T J)) dx = -J^T r``. The
+residuals and their Jacobians are analytic and vectorised in numpy (rotations and their
+derivatives). Since every factor couples one node or two consecutive ones, ``J^T J`` in node order
+is block tridiagonal and is solved in O(K (3N+3)^3) by block cyclic reduction
+(:mod:`occtrack.pfuclt.baselines.mmgo_linalg`). The earlier CasADi formulation's sparse LU on the
+poses-then-objects order filled in the whole object block: 833 s per iteration on a 360 s,
+4-robot problem, against 0.15 s now (docs/pfuclt.md). It is kept as an independent reference in
+``tests/test_pfuclt_mmgo.py``. The
+start point is dead reckoning from the prior, with the object placed by the first observation
+each node has. Estimates at the other time stamps are interpolated linearly between nodes. The
 summary reports the whole solve time (offline: there is no per-iteration time; ``seconds`` per
 time stamp is the solve time spread evenly) and the final gradient norm.
 """
@@ -39,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occtrack.pfuclt.baselines.mmgo_linalg import Piece, accumulate, solve_block_tridiagonal
 from occtrack.pfuclt.dataset import Dataset
 from occtrack.pfuclt.filter import AUTHORS_LINEAR_STD_ALPHAS
 from occtrack.pfuclt.motion import ODOMETRY_MODELS, decompose, odometry_std, wrap_angle
@@ -122,25 +129,157 @@ def _whiten(cov: np.ndarray) -> np.ndarray:
     return np.linalg.cholesky(np.linalg.inv(cov)).transpose(0, 2, 1)
 
 
+@dataclass(frozen=True)
+class Factors:
+    """The factors of one problem: node indices, measurements and whitening (square-root information).
+
+    Robots are indices into ``meta.robots``, ``k`` node indices. Odometry ``odo_*`` links node
+    ``k - 1`` to ``k``; landmark ``lm_*`` and object ``tg_*`` observations are at node ``k``;
+    ``rw_w`` (K-1,) whitens the object's random walk between consecutive nodes.
+    """
+
+    odo_n: np.ndarray
+    odo_k: np.ndarray
+    odo_D: np.ndarray
+    """(F, 3) composed body-frame increments (zero for the zero-motion factors)."""
+    odo_W: np.ndarray
+    """(F, 3, 3) upper factors, ``W^T W = Sigma^-1``."""
+    lm_n: np.ndarray
+    lm_k: np.ndarray
+    lm_xy: np.ndarray
+    lm_z: np.ndarray
+    lm_W: np.ndarray
+    tg_n: np.ndarray
+    tg_k: np.ndarray
+    tg_z: np.ndarray
+    tg_w: np.ndarray
+    """(F, 3) inverse stds (the object observations' covariances are diagonal)."""
+    rw_w: np.ndarray
+    pose0: np.ndarray
+    pose_std: np.ndarray
+    target0: np.ndarray
+    target_std: np.ndarray
+
+
+def _index_of(keys, values, what: str = "robot") -> np.ndarray:
+    """Index into ``keys`` of every entry of ``values`` (a vectorised dict lookup)."""
+    keys, values = np.asarray(keys), np.asarray(values)
+    if not len(values):
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(keys)
+    idx = order[np.minimum(np.searchsorted(keys[order], values), len(keys) - 1)]
+    bad = keys[idx] != values
+    if np.any(bad):
+        raise KeyError(f"unknown {what} ids {sorted(set(values[bad].tolist()))}")
+    return idx.astype(np.int64)
+
+
+def _rotate_into(th: np.ndarray, vx: np.ndarray, vy: np.ndarray):
+    """``c, s`` of ``th`` and ``u = R(th)^T v``, the body-frame vector shared by all factors."""
+    c, s = np.cos(th), np.sin(th)
+    return c, s, c * vx + s * vy, -s * vx + c * vy
+
+
+def _stack(rows, F: int) -> np.ndarray:
+    """(F, m, p) Jacobian from m rows of p entries, each an (F,) array or a scalar."""
+    return np.stack([np.stack([np.broadcast_to(v, (F,)) for v in row], axis=-1) for row in rows], axis=1)
+
+
+def _pose_cols(n: np.ndarray) -> np.ndarray:
+    """Local indices (F, 3) of robot ``n``'s pose in a node block."""
+    return 3 * n[:, None] + np.arange(3)
+
+
+def _odometry_piece(f: Factors, poses, jac: bool) -> Piece:
+    """``W [R(a_theta)^T (b_xy - a_xy) - D_xy, wrap(b_theta - a_theta - D_theta)]``, a = node k-1, b = node k.
+
+    The wrap is ``atan2(sin, cos)``, whose derivative is 1 wherever it is smooth.
+    """
+    a, b = poses[f.odo_k - 1, f.odo_n], poses[f.odo_k, f.odo_n]
+    c, s, ux, uy = _rotate_into(a[:, 2], b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
+    ang = b[:, 2] - a[:, 2] - f.odo_D[:, 2]
+    rel = np.column_stack([ux - f.odo_D[:, 0], uy - f.odo_D[:, 1], np.arctan2(np.sin(ang), np.cos(ang))])
+    r = np.einsum("fij,fj->fi", f.odo_W, rel)
+    if not jac:
+        return Piece(r)
+    Ja = f.odo_W @ _stack([[-c, -s, uy], [s, -c, -ux], [0.0, 0.0, -1.0]], len(c))
+    Jb = f.odo_W @ _stack([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]], len(c))
+    cols = _pose_cols(f.odo_n)
+    return Piece(r, f.odo_k - 1, cols, Ja, cols, Jb)
+
+
+def _landmark_piece(f: Factors, poses, jac: bool) -> Piece:
+    """``W (z - R(theta)^T (l - p))`` at one node."""
+    p = poses[f.lm_k, f.lm_n]
+    c, s, ux, uy = _rotate_into(p[:, 2], f.lm_xy[:, 0] - p[:, 0], f.lm_xy[:, 1] - p[:, 1])
+    r = np.einsum("fij,fj->fi", f.lm_W, f.lm_z - np.column_stack([ux, uy]))
+    if not jac:
+        return Piece(r)
+    J = f.lm_W @ _stack([[c, s, -uy], [-s, c, ux]], len(c))
+    return Piece(r, f.lm_k, _pose_cols(f.lm_n), J)
+
+
+def _target_piece(f: Factors, poses, obj, N: int, jac: bool) -> Piece:
+    """``w (z - [R(theta)^T (o_xy - p), o_z])`` at one node; couples the pose and the object."""
+    p, o = poses[f.tg_k, f.tg_n], obj[f.tg_k]
+    c, s, ux, uy = _rotate_into(p[:, 2], o[:, 0] - p[:, 0], o[:, 1] - p[:, 1])
+    r = f.tg_w * (f.tg_z - np.column_stack([ux, uy, o[:, 2]]))
+    if not jac:
+        return Piece(r)
+    J = f.tg_w[:, :, None] * _stack([[c, s, -uy, -c, -s, 0.0], [-s, c, ux, s, -c, 0.0],
+                                     [0.0, 0.0, 0.0, 0.0, 0.0, -1.0]], len(c))
+    cols = np.hstack([_pose_cols(f.tg_n), np.broadcast_to(3 * N + np.arange(3), (len(f.tg_n), 3))])
+    return Piece(r, f.tg_k, cols, J)
+
+
+def _random_walk_piece(f: Factors, obj, N: int, jac: bool) -> Piece:
+    """``w (o_k - o_{k-1})`` per axis."""
+    r = f.rw_w[:, None] * (obj[1:] - obj[:-1])
+    if not jac:
+        return Piece(r)
+    K1 = len(f.rw_w)
+    J = f.rw_w[:, None, None] * np.eye(3)
+    cols = np.broadcast_to(3 * N + np.arange(3), (K1, 3))
+    return Piece(r, np.arange(K1), cols, -J, cols, J)
+
+
+def _prior_pieces(f: Factors, poses, obj, N: int, jac: bool) -> list[Piece]:
+    """meta.json's priors at node 0, the heading difference wrapped."""
+    d = poses[0] - f.pose0
+    d[:, 2] = np.arctan2(np.sin(d[:, 2]), np.cos(d[:, 2]))
+    rp = d / f.pose_std
+    ro = ((obj[0] - f.target0) / f.target_std)[None]
+    if not jac:
+        return [Piece(rp), Piece(ro)]
+    zero = np.zeros(N, dtype=np.int64)
+    Jp = np.broadcast_to(np.diag(1.0 / f.pose_std), (N, 3, 3))
+    Jo = np.diag(1.0 / f.target_std)[None]
+    return [Piece(rp, zero, _pose_cols(np.arange(N)), Jp),
+            Piece(ro, zero[:1], (3 * N + np.arange(3))[None], Jo)]
+
+
 class MMGOProblem:
-    """The least-squares problem of one dataset: residuals, Jacobian, start point, unpacking."""
+    """The least-squares problem of one dataset: residuals, normal equations, start point, unpacking.
+
+    ``x`` is ordered all poses (K, N, 3) then all object positions (K, 3); the linear algebra
+    works on the node order (node k's N poses then its object, blocks of ``b = 3N + 3``), in
+    which ``J^T J`` is block tridiagonal (:mod:`occtrack.pfuclt.baselines.mmgo_linalg`).
+    """
 
     def __init__(self, ds: Dataset, settings: MMGOSettings):
-        import casadi as ca
-
         from occtrack.pfuclt.runner import start_time, step_times
 
         self.settings = s = settings
         meta = ds.meta
         ids = np.asarray(meta.robots)
         N = self.N = len(ids)
-        index = {int(r): n for n, r in enumerate(ids)}
         self.times = step_times(ds)
         obs_t = np.unique(np.concatenate([ds.landmark_obs["t"], ds.target_obs["t"]]))[::s.stride]
         t0 = start_time(ds)
         last = [self.times[-1]] if len(self.times) else []
         nodes = self.nodes = np.unique(np.concatenate([[t0], obs_t, last]))
         K = self.K = len(nodes)
+        self.b = 3 * N + 3
         self.n_pose = 3 * N * K
         self.n = self.n_pose + 3 * K
         if s.odometry_alphas is not None:
@@ -153,7 +292,7 @@ class MMGOProblem:
         # Odometry: row at time t moves the robot into t, so it belongs to interval k with
         # nodes[k-1] < t <= nodes[k]; groups are (robot, k).
         od = ds.odometry
-        on = np.asarray([index[int(r)] for r in od["robot"]], dtype=np.int64)
+        on = _index_of(ids, od["robot"])
         ok = np.searchsorted(nodes, od["t"], "left")
         keep = (ok >= 1) & (ok < K)
         on, ok = on[keep], ok[keep]
@@ -175,11 +314,8 @@ class MMGOProblem:
         dt_miss = nodes[miss_k] - nodes[miss_k - 1]
         miss_std = np.column_stack([s.robot_max_speed * dt_miss, s.robot_max_speed * dt_miss,
                                     s.robot_max_turn_rate * dt_miss]) + s.min_odometry_std
-        odo_n = np.concatenate([g_n, miss_n])
-        odo_k = np.concatenate([g_k, miss_k])
-        odo_D = np.vstack([D, np.zeros((len(miss_n), 3))])
-        odo_W = np.concatenate([_whiten(C), np.stack([np.diag(1.0 / v) for v in miss_std]) if len(miss_n)
-                                else np.zeros((0, 3, 3))])
+        miss_W = np.zeros((len(miss_n), 3, 3))
+        miss_W[:, [0, 1, 2], [0, 1, 2]] = 1.0 / miss_std
 
         def at_nodes(t):
             k = np.searchsorted(nodes, t)
@@ -188,95 +324,80 @@ class MMGOProblem:
 
         lo = ds.landmark_obs
         lk, lm_ok = at_nodes(lo["t"])
-        ln = np.asarray([index[int(r)] for r in lo["robot"]], dtype=np.int64)[lm_ok]
-        lk = lk[lm_ok]
-        lm = ds.landmark_xy()
-        l_xy = np.asarray([lm[int(i)] for i in lo["landmark"][lm_ok]], dtype=float).reshape(-1, 2)
-        l_z = np.column_stack([lo["x"], lo["y"]])[lm_ok]
-        l_cov = np.zeros((len(ln), 2, 2))
+        lpos = _index_of(ds.landmarks["id"], lo["landmark"][lm_ok], "landmark")
+        l_cov = np.zeros((int(lm_ok.sum()), 2, 2))
         l_cov[:, 0, 0], l_cov[:, 1, 1] = lo["var_x"][lm_ok], lo["var_y"][lm_ok]
         l_cov[:, 0, 1] = l_cov[:, 1, 0] = lo["cov_xy"][lm_ok]
         to = ds.target_obs
         tk, tg_ok = at_nodes(to["t"])
-        tn = np.asarray([index[int(r)] for r in to["robot"]], dtype=np.int64)[tg_ok]
-        tk = tk[tg_ok]
-        t_z = np.column_stack([to["x"], to["y"], to["z"]])[tg_ok]
-        t_w = 1.0 / np.sqrt(np.column_stack([to["var_x"], to["var_y"], to["var_z"]])[tg_ok])
-        self.observations = (ln, lk, l_xy, l_z, tn, tk, t_z)
 
         accel = meta.target_accel_std if s.accel_std is None else float(s.accel_std)
         dt_it = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 1.0
         rw_var = np.maximum(np.diff(nodes) / dt_it, 1.0) * (0.5 * accel * dt_it**2) ** 2
-        rw_w = 1.0 / np.sqrt(rw_var)
 
-        # ---------------------------------------------------------------- CasADi residuals
-        x = ca.MX.sym("x", self.n)
-        P = ca.reshape(x[:self.n_pose], 3, N * K)          # column k*N + n
-        O = ca.reshape(x[self.n_pose:], 3, K)              # column k
-        a, b, dd = ca.SX.sym("a", 3), ca.SX.sym("b", 3), ca.SX.sym("d", 3)
-        W3 = ca.SX.sym("W", 3, 3)
-        c, sn = ca.cos(a[2]), ca.sin(a[2])
-        rel = ca.vertcat(c * (b[0] - a[0]) + sn * (b[1] - a[1]) - dd[0],
-                         -sn * (b[0] - a[0]) + c * (b[1] - a[1]) - dd[1],
-                         ca.atan2(ca.sin(b[2] - a[2] - dd[2]), ca.cos(b[2] - a[2] - dd[2])))
-        f_odo = ca.Function("odo", [a, b, dd, ca.vec(W3)], [ca.mtimes(W3, rel)])
-        l2, z2, W2 = ca.SX.sym("l", 2), ca.SX.sym("z", 2), ca.SX.sym("W", 2, 2)
-        e_lm = z2 - ca.vertcat(c * (l2[0] - a[0]) + sn * (l2[1] - a[1]), -sn * (l2[0] - a[0]) + c * (l2[1] - a[1]))
-        f_lm = ca.Function("lm", [a, l2, z2, ca.vec(W2)], [ca.mtimes(W2, e_lm)])
-        o3, z3, w3 = ca.SX.sym("o", 3), ca.SX.sym("z", 3), ca.SX.sym("w", 3)
-        e_tg = z3 - ca.vertcat(c * (o3[0] - a[0]) + sn * (o3[1] - a[1]),
-                               -sn * (o3[0] - a[0]) + c * (o3[1] - a[1]), o3[2])
-        f_tg = ca.Function("tg", [a, o3, z3, w3], [w3 * e_tg])
+        self.factors = Factors(
+            odo_n=np.concatenate([g_n, miss_n]).astype(np.int64),
+            odo_k=np.concatenate([g_k, miss_k]).astype(np.int64),
+            odo_D=np.vstack([D, np.zeros((len(miss_n), 3))]),
+            odo_W=np.concatenate([_whiten(C), miss_W]),
+            lm_n=_index_of(ids, lo["robot"][lm_ok]), lm_k=lk[lm_ok].astype(np.int64),
+            lm_xy=np.column_stack([np.asarray(ds.landmarks["x"], dtype=float)[lpos],
+                                   np.asarray(ds.landmarks["y"], dtype=float)[lpos]]).reshape(-1, 2),
+            lm_z=np.column_stack([lo["x"], lo["y"]])[lm_ok], lm_W=_whiten(l_cov),
+            tg_n=_index_of(ids, to["robot"][tg_ok]), tg_k=tk[tg_ok].astype(np.int64),
+            tg_z=np.column_stack([to["x"], to["y"], to["z"]])[tg_ok],
+            tg_w=1.0 / np.sqrt(np.column_stack([to["var_x"], to["var_y"], to["var_z"]])[tg_ok]),
+            rw_w=1.0 / np.sqrt(rw_var),
+            pose0=np.asarray([meta.initial_poses[int(r)] for r in ids], dtype=float),
+            pose_std=np.asarray(meta.initial_pose_std, dtype=float),
+            target0=np.asarray(meta.initial_target, dtype=float),
+            target_std=np.asarray(meta.initial_target_std, dtype=float))
+        f = self.factors
+        self.m = 3 * len(f.odo_n) + 2 * len(f.lm_n) + 3 * len(f.tg_n) + 3 * len(f.rw_w) + 3 * N + 3
 
-        def cols(n, k):
-            return (np.asarray(k) * N + np.asarray(n)).tolist()
+    # ------------------------------------------------------------------ residuals
 
-        def flat(W):
-            # ca.vec is column-major: pass W^T row-major = W column-major.
-            return ca.DM(W.transpose(0, 2, 1).reshape(len(W), -1).T) if len(W) else None
-
-        parts = []
-        if len(odo_n):
-            parts.append(ca.vec(f_odo.map(len(odo_n))(P[:, cols(odo_n, odo_k - 1)], P[:, cols(odo_n, odo_k)],
-                                                      ca.DM(odo_D.T), flat(odo_W))))
-        if len(ln):
-            parts.append(ca.vec(f_lm.map(len(ln))(P[:, cols(ln, lk)], ca.DM(l_xy.T), ca.DM(l_z.T),
-                                                  flat(_whiten(l_cov)))))
-        if len(tn):
-            parts.append(ca.vec(f_tg.map(len(tn))(P[:, cols(tn, tk)], O[:, tk.tolist()], ca.DM(t_z.T),
-                                                  ca.DM(t_w.T))))
-        if K > 1:
-            parts.append(ca.vec((O[:, 1:] - O[:, :-1]) * ca.repmat(ca.DM(rw_w).T, 3, 1)))
-        pose0 = np.asarray([meta.initial_poses[int(r)] for r in ids], dtype=float)
-        pstd = np.asarray(meta.initial_pose_std, dtype=float)
-        prior_p = (P[:, :N] - ca.DM(pose0.T)) / ca.repmat(ca.DM(pstd), 1, N)
-        prior_p[2, :] = ca.atan2(ca.sin(prior_p[2, :] * pstd[2]), ca.cos(prior_p[2, :] * pstd[2])) / pstd[2]
-        parts.append(ca.vec(prior_p))
-        parts.append((O[:, 0] - ca.DM(meta.initial_target)) / ca.DM(meta.initial_target_std))
-        r = ca.vertcat(*parts)
-        J = ca.jacobian(r, x)
-        self.m = r.shape[0]
-        self._cost = ca.Function("cost", [x], [ca.sumsqr(r)])
-        self._linear = ca.Function("linear", [x], [ca.sumsqr(r), ca.mtimes(J.T, J), ca.mtimes(J.T, r)])
-        self._pose0 = pose0
-        self._obs_init = (tn, tk, t_z)
-        self._initial_target = np.asarray(meta.initial_target, dtype=float)
-
-    # ------------------------------------------------------------------ helpers
+    def pieces(self, x: np.ndarray, jacobian: bool = True) -> list[Piece]:
+        """Whitened residuals of every factor at ``x``, with their Jacobian blocks if asked."""
+        poses, obj = self.unpack(x)
+        f, N = self.factors, self.N
+        return [_odometry_piece(f, poses, jacobian), _landmark_piece(f, poses, jacobian),
+                _target_piece(f, poses, obj, N, jacobian), _random_walk_piece(f, obj, N, jacobian),
+                *_prior_pieces(f, poses, obj, N, jacobian)]
 
     def cost(self, x: np.ndarray) -> float:
         """Sum of squared whitened residuals (twice the negative log posterior, up to a constant)."""
-        return float(self._cost(x))
+        return float(sum(np.sum(p.r**2) for p in self.pieces(x, jacobian=False)))
+
+    def normal_equations(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Cost and, in node order, ``J^T J`` as blocks D (K, b, b), U (K-1, b, b) and ``J^T r`` (K, b)."""
+        return accumulate(self.pieces(x), self.K, self.b)
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
-        """Gradient of :meth:`cost`: ``2 J^T r``."""
-        return 2.0 * np.asarray(self._linear(x)[2]).ravel()
+        """Gradient of :meth:`cost`: ``2 J^T r``, in the order of ``x``."""
+        return 2.0 * self.from_nodes(self.normal_equations(x)[3])
+
+    def to_nodes(self, x: np.ndarray) -> np.ndarray:
+        """(K, b) node-ordered view of a vector in the order of ``x``: node k's poses, then its object."""
+        x = np.asarray(x)
+        return np.hstack([x[:self.n_pose].reshape(self.K, 3 * self.N), x[self.n_pose:].reshape(self.K, 3)])
+
+    def from_nodes(self, z: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_nodes`."""
+        z = np.asarray(z)
+        return np.concatenate([z[:, :3 * self.N].ravel(), z[:, 3 * self.N:].ravel()])
+
+    def node_order(self) -> np.ndarray:
+        """Permutation ``p`` with ``x[p]`` the node-ordered vector (``to_nodes(x).ravel()``)."""
+        return self.to_nodes(np.arange(self.n)).ravel()
+
+    # ------------------------------------------------------------------ helpers
 
     def dead_reckoning(self) -> np.ndarray:
         """Start point: poses by composing odometry from the prior; object from observations."""
-        N, K = self.N, self.K
+        N, K, f = self.N, self.K, self.factors
         poses = np.zeros((K, N, 3))
-        poses[0] = self._pose0
+        poses[0] = f.pose0
         inc = np.zeros((K, N, 3))
         g_n, g_k, D = self.dead_reckoning_increments
         inc[g_k, g_n] = D
@@ -287,8 +408,8 @@ class MMGOProblem:
             poses[k, :, 1] = p[:, 1] + s * inc[k, :, 0] + c * inc[k, :, 1]
             poses[k, :, 2] = wrap_angle(p[:, 2] + inc[k, :, 2])
         obj = np.full((K, 3), np.nan)
-        obj[0] = self._initial_target
-        tn, tk, tz = self._obs_init
+        obj[0] = f.target0
+        tn, tk, tz = f.tg_n, f.tg_k, f.tg_z
         first = np.unique(tk[::-1], return_index=True)[1]      # reversed: keep the first row per node
         rows = len(tk) - 1 - first
         for k, n, z in zip(tk[rows], tn[rows], tz[rows]):
@@ -301,29 +422,39 @@ class MMGOProblem:
         return self.pack(poses, obj)
 
     def pack(self, poses: np.ndarray, obj: np.ndarray) -> np.ndarray:
-        """x from poses (K, N, 3) and object positions (K, 3).
-
-        CasADi's reshape is column-major, so column ``k*N + n`` of the (3, N K) pose matrix is
-        ``x[3 (k N + n) : 3 (k N + n) + 3]``: the C-order flattening of (K, N, 3).
-        """
+        """x from poses (K, N, 3) and object positions (K, 3): their C-order flattenings, concatenated."""
         return np.concatenate([np.asarray(poses, dtype=float).reshape(-1), np.asarray(obj, dtype=float).reshape(-1)])
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (K, N, 3) and object positions (K, 3) from x (CasADi reshape is column-major)."""
-        poses = np.asarray(x[:self.n_pose]).reshape(self.K * self.N, 3).reshape(self.K, self.N, 3)
+        """Poses (K, N, 3) and object positions (K, 3) from x."""
+        poses = np.asarray(x[:self.n_pose]).reshape(self.K, self.N, 3)
         obj = np.asarray(x[self.n_pose:]).reshape(self.K, 3)
         return poses, obj
 
     # ------------------------------------------------------------------ solve
 
-    def solve(self, x0: np.ndarray | None = None, progress: bool = False) -> dict:
-        """Levenberg-Marquardt from ``x0`` (dead reckoning by default)."""
-        import casadi as ca
+    def damped_step(self, D: np.ndarray, U: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray | None:
+        """``dx = -(J^T J + lam (diag J^T J + 1e-9)) ^-1 J^T r`` in the order of x; ``None`` if singular."""
+        Dd = D.copy()
+        i = np.arange(self.b)
+        Dd[:, i, i] += lam * (D[:, i, i] + 1e-9)
+        try:
+            return -self.from_nodes(solve_block_tridiagonal(Dd, U, g))
+        except np.linalg.LinAlgError:
+            return None
 
+    def solve(self, x0: np.ndarray | None = None, progress: bool = False) -> dict:
+        """Levenberg-Marquardt from ``x0`` (dead reckoning by default).
+
+        A step is accepted if it lowers the cost (then lambda /= 3), else lambda *= 5; stop after
+        ``max_iterations``, when an accepted step lowers the cost by less than ``tolerance``
+        relatively, or when lambda exceeds 1e12.
+        """
         x = self.dead_reckoning() if x0 is None else np.asarray(x0, dtype=float).copy()
         lam = 1e-4
-        cost, A, g = self._linear(x)
-        cost = float(cost)
+        t = time.perf_counter()
+        cost, D, U, g = self.normal_equations(x)
+        seconds = {"linearise": time.perf_counter() - t, "linear_solve": 0.0, "cost_eval": 0.0}
         history = [cost]
         bar = None
         if progress:
@@ -334,9 +465,12 @@ class MMGOProblem:
         try:
             while it < self.settings.max_iterations:
                 it += 1
-                diag = ca.DM(ca.Sparsity.diag(self.n), np.asarray(ca.diag(A)).ravel() + 1e-9)
-                step = -np.asarray(ca.solve(A + lam * diag, g, "csparse")).ravel()
-                new = float(self._cost(x + step))
+                t = time.perf_counter()
+                step = self.damped_step(D, U, g, lam)
+                seconds["linear_solve"] += time.perf_counter() - t
+                t = time.perf_counter()
+                new = self.cost(x + step) if step is not None else np.inf
+                seconds["cost_eval"] += time.perf_counter() - t
                 if bar is not None:
                     bar.update(1)
                 if new < cost:
@@ -345,7 +479,9 @@ class MMGOProblem:
                     cost = new
                     history.append(cost)
                     lam = max(lam / 3.0, 1e-12)
-                    cost_, A, g = self._linear(x)
+                    t = time.perf_counter()
+                    _, D, U, g = self.normal_equations(x)
+                    seconds["linearise"] += time.perf_counter() - t
                     if rel < self.settings.tolerance:
                         break
                 else:
@@ -356,9 +492,10 @@ class MMGOProblem:
             if bar is not None:
                 bar.close()
         x[2:self.n_pose:3] = wrap_angle(x[2:self.n_pose:3])
-        grad = 2.0 * np.asarray(g).ravel()
+        grad = 2.0 * g.ravel()
         return {"x": x, "cost": cost, "iterations": it, "gradient_norm": float(np.linalg.norm(grad)),
-                "gradient_max": float(np.max(np.abs(grad))) if len(grad) else 0.0, "cost_history": history}
+                "gradient_max": float(np.max(np.abs(grad))) if len(grad) else 0.0, "cost_history": history,
+                "seconds": seconds}
 
 
 def _interpolate(nodes: np.ndarray, values: np.ndarray, t: np.ndarray, angle: bool = False) -> np.ndarray:
@@ -387,5 +524,6 @@ def run_mmgo(ds: Dataset, settings: MMGOSettings, *, progress: bool = False):
     updated = np.isin(t, problem.nodes)
     info = {"solve_seconds": total, "build_seconds": build, "lm_iterations": sol["iterations"],
             "cost": sol["cost"], "gradient_norm": sol["gradient_norm"], "variables": problem.n,
-            "residuals": problem.m, "nodes": problem.K, "stride": settings.stride}
+            "residuals": problem.m, "nodes": problem.K, "stride": settings.stride,
+            **{f"{k}_seconds": v for k, v in sol["seconds"].items()}}
     return RunResult(tuple(ds.meta.robots), t, robots, target, updated, np.full(T, total / max(T, 1)), info)
