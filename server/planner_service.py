@@ -495,11 +495,11 @@ class PlannerService:
     def _release(self, team: _Team) -> None:
         with self._cond:
             self._teams.pop(team.name, None)
+            self.stats.teams_released += 1  # with the removal: whoever sees the team gone sees the count
         _quietly(team.cmd.undeclare)
         if team.estimate is not None:
             _quietly(team.estimate.undeclare)
         _quietly(team.token.undeclare)
-        self.stats.teams_released += 1
         log.info("released team %s after %d plans", team.name, team.plans)
 
 

@@ -8,7 +8,7 @@ from occtrack.models import TeamModel
 from occtrack.scenario import load_scenario
 from occtrack.sim.run import planner_rng, simulate
 from server.remote_planner import RemotePlanner
-from server.testing import loopback_endpoint, running_service
+from server.testing import loopback_endpoint, running_service, wait_for
 from solvers import PLANNERS, make_planner
 
 STEPS = 6
@@ -38,7 +38,8 @@ def test_simulate_cli_via_zenoh_matches_in_process(tmp_path, capsys):
     with running_service() as (svc, endpoint):
         code = main(["simulate", "figure8", "--method", "chain", "--steps", "4", "--seed", "2", "--quiet",
                      "--via-zenoh", endpoint, "--out", str(tmp_path / "remote")])
-        assert code == 0 and svc.stats.replies == 4
+        assert code == 0
+        assert wait_for(lambda: svc.stats.replies == 4, 2.0), svc.stats  # counted just after the reply
     assert main(["simulate", "figure8", "--method", "chain", "--steps", "4", "--seed", "2", "--quiet", "--out", str(tmp_path / "local")]) == 0
 
     def columns(folder):

@@ -134,8 +134,8 @@ def test_streaming_latest_wins(service, slow):
         times.append(reply.t)
     assert times == sorted(times) and len(times) < 31, times
     stats = svc.stats
+    assert wait_for(lambda: stats.cmds == len(times), 2.0), (stats, times)  # counted just after the put
     assert 1 + len(times) <= stats.beliefs <= 31
-    assert stats.cmds == len(times)
     assert stats.beliefs == stats.cmds + stats.beliefs_dropped
     assert stats.beliefs_dropped >= 1
     assert not stream.errors
