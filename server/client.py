@@ -236,6 +236,7 @@ class BeliefStream:
         self._replies: collections.deque[PlanReply] = collections.deque(maxlen=keep)
         self._estimates: collections.deque[PlanRequest] = collections.deque(maxlen=keep)
         self.errors: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
+        self.error_count = 0  # every error received, also those the bounded ``errors`` let go
         self.received = 0
         self._cond = threading.Condition()
         self._entities: list[Any] = []
@@ -298,6 +299,7 @@ class BeliefStream:
         error = decode_error_reply(sample.payload.to_bytes())
         with self._cond:
             self.errors.append((error.error, error.message))
+            self.error_count += 1
             self._cond.notify_all()
 
     def wait_ready(self, timeout: float = 5.0) -> bool:

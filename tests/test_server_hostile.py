@@ -21,7 +21,7 @@ from occtrack.models import TeamModel
 from server.client import PlannerClient
 from server.planner_service import ServiceSettings
 from server.schema import ERROR_CODES, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply, decode_plan_request
-from server.testing import running_service, sample_belief
+from server.testing import running_service, sample_belief, wait_for
 from solvers import PLANNERS, make_planner
 
 EXAMPLES = int(os.environ.get("OCCTRACK_HYPOTHESIS_EXAMPLES", "600"))
@@ -148,3 +148,43 @@ def test_a_thousand_hostile_requests_were_sent():
     if EXAMPLES < 600:
         pytest.skip("OCCTRACK_HYPOTHESIS_EXAMPLES lowered below the default")
     assert SENT["hostile"] >= 1000 and SENT["valid"] >= 500, SENT
+
+
+@pytest.fixture(scope="module")
+def streams():
+    """A second service for the pub/sub keys: a belief stream and a measurement stream."""
+    with running_service(ServiceSettings(max_payload_bytes=LIMIT)) as (svc, endpoint):
+        with PlannerClient("fuzzs", endpoint) as client, client.stream(keep=100) as beliefs, client.measurement_stream() as measurements:
+            assert beliefs.wait_ready(5.0) and measurements.wait_ready(5.0)
+            yield svc, client, beliefs, measurements
+
+
+STREAM_T = [0.0]
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(batch=st.lists(hostile_messages, min_size=1, max_size=3), on_measurements=st.booleans())
+def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measurements):
+    """Hostile payloads on ``belief`` or ``measurements`` (the latter FIFO: every one gets an
+    error on ``error``), then a valid belief: its ``cmd`` still comes back."""
+    svc, client, beliefs, measurements = streams
+    target = measurements if on_measurements else beliefs
+    errors_before = measurements.error_count
+    for _, (payload, _, _) in batch:
+        target.put(payload)
+    if on_measurements:  # none of these is a measurement message: one error each, in order
+        assert wait_for_errors(measurements, errors_before + len(batch)), list(measurements.errors)[-3:]
+    STREAM_T[0] += 1.0
+    mean, cov = sample_belief(2)
+    beliefs.put(PlanRequest.from_belief(mean, cov, STREAM_T[0], method="chain"))
+    reply = None
+    for _ in range(100):  # replies to earlier examples' beliefs may come first
+        reply = beliefs.get(timeout=5.0)
+        assert reply is not None, f"no cmd; service errors {svc.stats.errors}"
+        if reply.t == STREAM_T[0]:
+            break
+    assert reply.t == STREAM_T[0] and reply.u.shape == (2, 3)
+
+
+def wait_for_errors(stream, count, timeout=5.0):
+    return wait_for(lambda: stream.error_count >= count, timeout, poll_s=0.002)
