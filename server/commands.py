@@ -19,15 +19,11 @@ def register(subparsers) -> None:
         help="plan for any number of teams: queryable <prefix>/<team>/plan, streams <prefix>/<team>/belief and /measurements -> cmd (+ estimate)",
         description="Serve the belief-space planners over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
     )
-    planner.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help="Zenoh config file; replaces the safe default (peer, listen tcp/127.0.0.1:7447, no scouting) entirely")
-    planner.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help="listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; overrides the config's)")
-    planner.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to, e.g. a router (repeatable; overrides the config's)")
-    planner.add_argument("--prefix", default="occtrack", help="key expression prefix (default occtrack)")
+    _add_zenoh_options(planner, DEFAULT_PLANNER_ENDPOINT)
     planner.add_argument("--idle-release", type=float, default=300.0, metavar="S", help="release a team's planner and token after S seconds without traffic (default 300)")
     planner.add_argument("--max-payload-bytes", type=int, default=None, metavar="N", help="refuse requests larger than N bytes (default 1048576)")
     planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
-    planner.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
@@ -35,18 +31,50 @@ def register(subparsers) -> None:
     _register_bench(subparsers)
 
 
-def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str) -> None:
-    parser.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help=f"Zenoh config file; replaces the safe default (peer, listen {default_endpoint}, no scouting) entirely")
-    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"listen endpoint (repeatable; default {default_endpoint})")
-    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to, e.g. a router (repeatable)")
-    parser.add_argument("--prefix", default="occtrack", help="key expression prefix (default occtrack)")
+DEFAULT_PLANNER_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ESTIMATOR_ENDPOINT = "tcp/127.0.0.1:7448"
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str, router: bool = False) -> None:
+    """--config, --listen, --connect (and --mode, --prefix for services), --log-level."""
+    mode = "router" if router else "peer"
+    parser.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help=f"Zenoh config file; replaces the safe default ({mode}, listen {default_endpoint}, no scouting) entirely")
+    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"listen endpoint, e.g. {default_endpoint} (repeatable; default {default_endpoint}, none with --mode client; overrides the config's)")
+    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to (repeatable; overrides the config's). To go through `occtrack serve router`, "
+                        "use --mode client too: with gossip off, peers do not reach each other through a router" if not router else "endpoint to connect to, e.g. another router (repeatable; overrides the config's)")
+    if not router:
+        parser.add_argument("--mode", default=None, choices=("peer", "client"), help="session mode of the built-in config (default peer); client: connect to a router given by --connect and listen nowhere")
+        parser.add_argument("--prefix", default="occtrack", help="key expression prefix (default occtrack)")
     parser.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
+
+
+def _where(settings) -> str:
+    """``listening on A, B`` (and ``connected to C``) as the session's config says."""
+    import json
+
+    from server.config import build_config
+
+    config = build_config(settings)
+
+    def endpoints(key: str) -> list[str]:
+        try:
+            value = json.loads(config.get_json(key))
+        except Exception:
+            return []
+        if isinstance(value, dict):  # per-mode form {router: [...], peer: [...], client: [...]}
+            value = value.get(json.loads(config.get_json("mode")), [])
+        return [str(e) for e in value or []]
+
+    listen, connect = endpoints("listen/endpoints"), endpoints("connect/endpoints")
+    text = f"listening on {', '.join(listen) if listen else 'nothing'}"
+    return text + (f", connected to {', '.join(connect)}" if connect else "")
 
 
 def _register_estimator(services) -> None:
     est = services.add_parser(
         "estimator",
-        help="robot K's PF-UCLT instance: <prefix>/<team>/robot/*/{odom,landmarks,target} -> robot/<K>/estimate",
+        help="robot K's PF-UCLT instance: <prefix>/<team>/robot/*/{odom,landmarks,target,sync} -> robot/<K>/estimate",
         description="Run one PF-UCLT instance (the paper's decentralised design: one per robot) over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
     )
     est.add_argument("--team", required=True, help="team name")
@@ -57,7 +85,7 @@ def _register_estimator(services) -> None:
     est.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
     est.add_argument("--seed", type=int, default=0)
     est.add_argument("--latency", type=float, default=0.5, metavar="S", help="wall seconds of silence after which a robot is not waited for (default 0.5)")
-    _add_zenoh_options(est, "tcp/127.0.0.1:7448")
+    _add_zenoh_options(est, DEFAULT_ESTIMATOR_ENDPOINT)
     est.set_defaults(handler=run_estimator)
 
 
@@ -68,11 +96,8 @@ def _register_router(services) -> None:
         description="Run a Zenoh session in router mode and nothing else, e.g. the TLS + access-control hub of "
         "server/configs/tls_acl_estimator_hub.json5. Stops cleanly on SIGINT or SIGTERM.",
     )
-    _add_zenoh_options(router, DEFAULT_ROUTER_ENDPOINT)
+    _add_zenoh_options(router, DEFAULT_ROUTER_ENDPOINT, router=True)
     router.set_defaults(handler=run_router)
-
-
-DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def run_router(args: argparse.Namespace) -> int:
@@ -87,8 +112,6 @@ def run_router(args: argparse.Namespace) -> int:
         settings = service_settings(args.config, args.listen, args.connect)
     else:
         settings = ZenohSettings(mode="router", listen=tuple(args.listen or (DEFAULT_ROUTER_ENDPOINT,)), connect=tuple(args.connect or ()))
-    if args.prefix != "occtrack":
-        print("occtrack router: --prefix has no effect on a router (it forwards every key)", file=sys.stderr, flush=True)
 
     def run(stop) -> int:
         try:
@@ -98,8 +121,7 @@ def run_router(args: argparse.Namespace) -> int:
 
             raise InputError(f"router: {exc}") from None
         try:
-            where = ", ".join(args.listen) if args.listen else ("(from --config)" if args.config else DEFAULT_ROUTER_ENDPOINT)
-            print(f"occtrack router: listening on {where}, zid {session.zid()}", flush=True)
+            print(f"occtrack router: {_where(settings)}, zid {session.zid()}", flush=True)
             while not stop.wait(0.2):
                 pass
         finally:
@@ -197,12 +219,10 @@ def run_estimator(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     meta, landmarks = load_team(args.meta or args.map.parent / "meta.json", args.map)
     settings = EstimatorSettings(prefix=args.prefix, team=args.team, robot=args.robot, particles=args.particles, method=args.method, seed=args.seed, latency_s=args.latency)
-    listen = args.listen or (None if args.config else ["tcp/127.0.0.1:7448"])
-    zenoh_settings = service_settings(args.config, listen, args.connect)
+    zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_ESTIMATOR_ENDPOINT)
 
     def on_ready(service) -> None:
-        where = ", ".join(listen) if listen else "(from --config)"
-        print(f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), listening on {where}, zid {service.session.zid()}", flush=True)
+        print(f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), {_where(zenoh_settings)}, zid {service.session.zid()}", flush=True)
 
     try:
         stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, meta, landmarks, stop, on_ready))
@@ -231,11 +251,10 @@ def run_planner(args: argparse.Namespace) -> int:
         max_teams=args.max_teams,
         seed=args.seed,
     )
-    zenoh_settings = service_settings(args.config, args.listen, args.connect)
+    zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
 
     def on_ready(service) -> None:
-        endpoints = args.listen or (["(from --config)"] if args.config else ["tcp/127.0.0.1:7447"])
-        print(f"occtrack planner service: prefix {settings.prefix}, listening on {', '.join(endpoints)}, zid {service.session.zid()}", flush=True)
+        print(f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, zid {service.session.zid()}", flush=True)
 
     try:
         stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, stop, on_ready))

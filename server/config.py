@@ -54,11 +54,23 @@ class ZenohSettings:
             raise InputError(f"connect_wait_s: must be >= 0 s, got {self.connect_wait_s}")
 
 
-def service_settings(config_file: Path | None = None, listen: list[str] | None = None, connect: list[str] | None = None) -> ZenohSettings:
-    """The settings of ``occtrack serve ...`` from its ``--config``/``--listen``/``--connect`` options."""
+def service_settings(config_file: Path | None = None, listen: list[str] | None = None, connect: list[str] | None = None,
+                     mode: str | None = None, default_listen: str = DEFAULT_ENDPOINT) -> ZenohSettings:
+    """The settings of ``occtrack serve ...`` from its ``--config``/``--listen``/``--connect``/``--mode`` options.
+
+    ``mode`` (default peer) applies to the built-in config only; a ``client`` session listens
+    nowhere unless ``listen`` says so and must be given ``connect`` (a router, e.g.
+    ``occtrack serve router``): with gossip off, peers do not reach each other through a router.
+    """
     if config_file is not None:
+        if mode is not None:
+            raise InputError("--mode: not with --config (set mode in the config file)")
         return ZenohSettings(config_file=Path(config_file), listen_override=tuple(listen) if listen else None, connect_override=tuple(connect) if connect else None)
-    return ZenohSettings(listen=tuple(listen) if listen else (DEFAULT_ENDPOINT,), connect=tuple(connect or ()))
+    mode = mode or "peer"
+    if mode == "client" and not connect:
+        raise InputError("--mode client: needs --connect ENDPOINT (the router to connect to)")
+    default = () if mode == "client" else (default_listen,)
+    return ZenohSettings(mode=mode, listen=tuple(listen) if listen else default, connect=tuple(connect or ()))
 
 
 def client_settings(connect: str | list[str] = DEFAULT_ENDPOINT, wait_s: float = 5.0) -> ZenohSettings:
@@ -171,11 +183,12 @@ def config_problems(config) -> list[str]:
 def check_config(config) -> None:
     """Refuse scouting and non-loopback endpoints unless the config allows the network."""
     problems = config_problems(config)
-    if problems and not (allows_network(config) and all("mode" not in p for p in problems)):
-        raise InputError(
-            "unsafe Zenoh config: " + "; ".join(problems)
-            + " (set them explicitly, or put metadata: { occtrack: { allow_network: true } } in your --config file)"
-        )
+    network = [p for p in problems if not p.startswith("mode ")]
+    if problems and not (allows_network(config) and len(network) == len(problems)):
+        hint = " (set them explicitly"
+        if network:  # the opt-in lifts the scouting and endpoint checks, never the mode one
+            hint += ", or, for scouting and non-loopback endpoints, put metadata: { occtrack: { allow_network: true } } in your --config file"
+        raise InputError("unsafe Zenoh config: " + "; ".join(problems) + hint + ")")
 
 
 def open_session(settings: ZenohSettings):

@@ -189,7 +189,7 @@ class TeamEstimator:
             mean, cov = default_belief(scenario, model)
         else:
             if self.t is not None and message.t <= self.t:
-                raise SchemaError("out_of_order", f"t: {message.t!r} is not after the last fused message's t = {self.t!r}")
+                raise SchemaError("out_of_order", f"t: {float(message.t)!r} is not after the last fused message's t = {float(self.t)!r}")
             mean, cov = self.mean, self.cov
         n = model.layout.n_quads
         by_label = {m.label: m for m in model.measurements}

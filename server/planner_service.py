@@ -392,11 +392,16 @@ class PlannerService:
         team = self._team(team_name)
         if request.reset:
             self._reset_planner(team, request.seed)
+        queued_ms = (time.monotonic() - received) * 1e3
         planner = self._planner_for(team, request)
         if request.deadline_ms is not None:
-            remaining = request.deadline_ms - (time.monotonic() - received) * 1e3
+            # The budget covers everything from arrival: the queue, and building a planner
+            # (a team's first request, or a new method, horizon or scenario: tens of ms).
+            elapsed_ms = (time.monotonic() - received) * 1e3
+            remaining = request.deadline_ms - elapsed_ms
             if remaining <= 0:
-                raise SchemaError("deadline_exceeded", f"deadline_ms: {request.deadline_ms:g} ms passed before planning started (waited {request.deadline_ms - remaining:.1f} ms)")
+                raise SchemaError("deadline_exceeded", f"deadline_ms: {request.deadline_ms:g} ms passed before planning started "
+                                  f"({queued_ms:.1f} ms queued, {elapsed_ms - queued_ms:.1f} ms building the {getattr(planner, 'name', '?')} planner)")
             budget = remaining
         else:
             budget = team.base_deadline_ms

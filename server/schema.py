@@ -62,7 +62,7 @@ ERROR_CODES: dict[str, str] = {
     "bad_scenario": "the scenario object fails scenario validation",
     "bad_key": "the key expression does not name one team (wildcards, bad characters)",
     "busy": "the service queue is full, or it serves its maximum number of teams",
-    "deadline_exceeded": "the request waited longer than its deadline_ms before planning",
+    "deadline_exceeded": "deadline_ms ran out before planning started (queued, or building the team's planner)",
     "out_of_order": "a measurement or observation message is older than what the service already fused",
     "planner_failed": "the planner raised or returned non-finite controls",
     "shutting_down": "the service stopped before answering",
@@ -204,7 +204,7 @@ def check_covariance(cov: np.ndarray, field: str = "cov") -> None:
     asym = float(np.max(np.abs(cov - cov.T)))
     if asym > COV_TOLERANCE * scale:
         i, j = np.unravel_index(int(np.argmax(np.abs(cov - cov.T))), cov.shape)
-        raise SchemaError("cov_not_symmetric", f"{field}: not symmetric, {field}[{i}][{j}] = {cov[i, j]!r} but {field}[{j}][{i}] = {cov[j, i]!r}")
+        raise SchemaError("cov_not_symmetric", f"{field}: not symmetric, {field}[{i}][{j}] = {float(cov[i, j])!r} but {field}[{j}][{i}] = {float(cov[j, i])!r}")
     smallest = float(np.linalg.eigvalsh(0.5 * (cov + cov.T))[0])
     if smallest < -COV_TOLERANCE * scale * cov.shape[0]:
         raise SchemaError("cov_not_psd", f"{field}: not positive semidefinite, smallest eigenvalue {smallest:.6g}")
@@ -306,6 +306,8 @@ class PlanRequest:
         seed = obj.get("seed")
         if seed is not None:
             seed = number(seed, "seed", 0, 2**63 - 1, integer=True)
+            if reset is not True:
+                raise SchemaError("missing_field", "seed: given without \"reset\": true; a seed only seeds the fresh planner a reset builds")
         request = cls(t, quads, target, cov, horizon, deadline, method, scenario, reset, seed)
         if scenario is not None:
             request.build_scenario()  # validates now, so a bad scenario is a request error

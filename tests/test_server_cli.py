@@ -191,3 +191,36 @@ def test_router_subprocess_forwards_between_clients_and_stops_on_signal():
         assert "occtrack router stopped" in process.stderr.read()
     finally:
         reap(process)
+
+
+def test_planner_in_client_mode_serves_through_a_router():
+    """The README's hub set-up: `serve router`, a client-mode `serve planner --connect` to it,
+    and a PlannerClient that only knows the router's endpoint."""
+    router_endpoint = loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    router = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "router", "--listen", router_endpoint],
+                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    planner = None
+    try:
+        assert "occtrack router: listening on " + router_endpoint in (read_line(router, 30.0) or "")
+        planner = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client", "--connect", router_endpoint],
+                                   cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = read_line(planner, 30.0) or ""
+        assert "listening on nothing, connected to " + router_endpoint in line, (line, planner.poll())
+        mean, cov = sample_belief(3)
+        with PlannerClient("team1", router_endpoint, connect_timeout=10.0) as client:
+            assert client.wait_for_service(10.0)
+            assert client.plan(PlanRequest.from_belief(mean, cov, 0.5, method="chain"), timeout=10.0).t == 0.5
+        for process in (planner, router):
+            process.send_signal(signal.SIGTERM)
+            assert process.wait(timeout=10.0) == 0
+    finally:
+        for process in (planner, router):
+            if process is not None:
+                reap(process)
+
+
+def test_mode_client_without_connect_is_refused():
+    result = subprocess.run([sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client"], cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--mode client: needs --connect" in result.stderr, result.stderr

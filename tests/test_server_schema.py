@@ -123,6 +123,8 @@ CASES = [
     ("bad_scenario", valid_object(scenario={"camera": {"noise_std": -1}})),
     ("bad_scenario", valid_object(scenario={"nonsense": 1})),
     ("bad_scenario", valid_object(scenario={"quadrotors": 3})),
+    ("missing_field", valid_object(seed=4)),
+    ("missing_field", valid_object(seed=4, reset=False)),
 ]
 
 
@@ -138,7 +140,10 @@ def test_messages_name_the_field():
     assert code_of(valid_object(speed=3)).message.startswith("speed:")
     assert code_of(wrong_row()).message.startswith("cov[2]:")
     assert code_of(valid_object(quads=[[0, 0, "x"]] * 3)).message.startswith("quads[0][2]:")
-    assert "cov[0][1]" in code_of(asymmetric()).message
+    message = code_of(asymmetric()).message
+    assert "cov[0][1]" in message and "np." not in message  # plain numbers, no numpy reprs
+    assert code_of(valid_object(seed=4)).message.startswith("seed:")
+    assert decode_plan_request(json.dumps(valid_object(seed=4, reset=True))).seed == 4
 
 
 def test_too_large_and_unknown_method():
