@@ -103,7 +103,7 @@ class Figure8Trajectory:
     kind: str = setting("figure8", doc="trajectory kind", choices=("figure8",))
     amplitude_x: float = setting(2.0, unit="m", doc="half width of the eight along x", min=0.0)
     amplitude_y: float = setting(1.0, unit="m", doc="half height of the eight along y", min=0.0)
-    period: float = setting(12.0, unit="s", doc="time for one full eight (12 s: an evading target peaking near 1 m/s, the quadrotors' per-axis bound)", min=0.0, exclusive_min=True)
+    period: float = setting(12.0, unit="s", doc="time for one full eight (12 s: an evading target peaking at 1.05 m/s per axis, the quadrotors' per-axis bound, and 1.48 m/s in the plane)", min=0.0, exclusive_min=True)
     center: Vec2 = setting((0.0, 0.0), unit="m", doc="centre of the eight")
 
 

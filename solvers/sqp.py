@@ -7,8 +7,8 @@ every iterate is feasible and the merit function is the cost itself. Each iterat
 
 with OSQP (set up once, then only its vectors and Hessian values are updated), accepts the
 step when the actual decrease is at least ``improve_ratio`` of the predicted one, and grows or
-shrinks the trust box ``r`` (Patil et al.'s penalty SQP, as in the authors' belief-space
-code; see ``shared/notes/reference-facts.md``). ``B`` is a damped BFGS approximation
+shrinks the trust box ``r`` (Patil et al.'s penalty SQP, as in the authors' public
+belief-space planning code; docs/planner.md gives the values). ``B`` is a damped BFGS approximation
 (Powell's damping keeps it positive definite, so each QP is convex): exact Hessians of the
 belief dynamics cost ``O(n_controls)`` gradients each and are indefinite.
 

@@ -99,6 +99,9 @@ def test_user_errors_exit_2_without_traceback(dataset, tmp_path, capsys):
     assert main(["generate-dataset", "--robots", "2", "--duration", "1", "--seed", "1", "--out", str(tmp_path / "g"),
                  "--obs-rate", "10"]) == 2
     assert "obs-rate" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # argparse type errors exit 2 themselves
+        main(["estimate", str(dataset), "--odometry-alphas", "0.1,-0.1,0,0", "--out", str(tmp_path / "x")])
+    assert info.value.code == 2 and "must be >= 0" in capsys.readouterr().err
 
 
 def test_estimate_without_truth(dataset, tmp_path):

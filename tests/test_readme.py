@@ -32,3 +32,18 @@ def test_scenario_docs_are_current():
     from occtrack.scenario import scenario_keys
 
     assert (ROOT / "docs" / "scenarios.md").read_text() == scenario_keys_markdown(scenario_keys())
+
+
+def test_readme_lists_every_summary_key(tmp_path):
+    """Every key of a real summary.json, top level and per run, is named in the README."""
+    import json
+
+    from occtrack.cli import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "figure8", "--method", "hover", "--steps", "3", "--quiet", "--plot", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    section = (ROOT / "README.md").read_text().split("* `summary.json`:", 1)[1].split("* `run_<seed>.csv`", 1)[0]
+    keys = set(summary) | {key for run in summary["runs"] for key in run}
+    missing = sorted(key for key in keys if f"`{key}`" not in section)
+    assert not missing, f"README's summary.json list lacks {missing}"

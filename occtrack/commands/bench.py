@@ -24,9 +24,9 @@ def register(subparsers) -> None:
     planner.add_argument("--quads", default="1,3,5,10", help="comma-separated team sizes (default 1,3,5,10)")
     planner.add_argument("--horizon", type=int, default=2, help="planning horizon in steps (default 2)")
     planner.add_argument("--steps", type=int, default=40, help="closed-loop MPC steps per team size (default 40)")
-    planner.add_argument("--seed", type=int, default=0)
+    planner.add_argument("--seed", type=int, default=0, help="seed of each closed-loop simulation: target path, initial estimate and noise (default 0)")
     planner.add_argument("--reference", default="ipopt", help="comma-separated references: ipopt, casadi-sqp, or none (default ipopt)")
-    planner.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    planner.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures to this JSON file (default: print only)")
     planner.set_defaults(handler=run_bench_planner)
 
 

@@ -32,7 +32,7 @@ def register(subparsers) -> None:
         sub.add_argument("--quiet", action="store_true", help="no progress bar")
         if name == "table1":
             sub.add_argument("--samples", type=int, default=None, help="candidates of the sampling planners (default: calibrated to the SQP's step time)")
-            sub.add_argument("--methods", default="ours,no-occlusion,random,lattice", help="comma-separated planners")
+            sub.add_argument("--methods", default="ours,no-occlusion,random,lattice", help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice)")
         sub.set_defaults(handler=run_experiment, experiment_name=name)
 
 

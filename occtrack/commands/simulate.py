@@ -13,7 +13,14 @@ def register(subparsers) -> None:
         help="run scripted MPC simulations of a scenario",
         description="Run closed-loop simulations (truth, occluding cameras, joint EKF, planner) of a scenario.",
     )
-    sim.add_argument("scenario", help="scenario file, or a name in ./scenarios (figure8, spiral, random_walk)")
+    from occtrack.scenario import SCENARIO_DIRS  # standard library only, like this module
+
+    folders = ", then ".join(str(d) for d in SCENARIO_DIRS)
+    sim.add_argument(
+        "scenario",
+        help="scenario TOML file, or a name (figure8, spiral, random_walk) looked up in ./scenarios, then "
+        f"{folders} (the source tree's scenarios/ and the installed share folder)".replace("%", "%%"),
+    )
     _add_run_options(sim)
     sim.set_defaults(handler=run_simulate)
 

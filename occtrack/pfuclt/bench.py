@@ -29,6 +29,14 @@ def linear_fit(x, y) -> dict:
     return {"slope": float(slope), "intercept": float(intercept), "r2": r2}
 
 
+def format_linear_fit(fit: dict, y: str = "ms", x: str = "N") -> str:
+    """``fit`` (from :func:`linear_fit`) as ``ms = 0.5207 N - 0.4854, R^2 = 0.987``: the sign of
+    the intercept is printed as the operator, never as ``+ -``."""
+    intercept = fit["intercept"]
+    sign = "-" if intercept < 0 else "+"
+    return f"{y} = {fit['slope']:.4f} {x} {sign} {abs(intercept):.4f}, R^2 = {fit['r2']:.3f}"
+
+
 def bench(robots: list[int], particles: int, *, method: str = "pfuclt", duration: float = 20.0, seed: int = 0,
           memory_duration: float = 2.0) -> dict:
     rows = []

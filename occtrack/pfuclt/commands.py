@@ -19,7 +19,7 @@ METHODS = ("pfuclt", "naive", "independent", "ekf", "mmgo")
 FUSIONS = ("average", "weight-sum", "inverse-trace", "best", "best-inverse-trace")
 
 
-def _floats(count: int | None, what: str):
+def _floats(count: int | None, what: str, nonnegative: bool = False):
     def parse(text: str) -> tuple[float, ...]:
         try:
             values = tuple(float(v) for v in text.split(","))
@@ -29,6 +29,8 @@ def _floats(count: int | None, what: str):
             raise argparse.ArgumentTypeError(f"{what}: expected {count} numbers, got {len(values)}")
         if not all(math.isfinite(v) for v in values):
             raise argparse.ArgumentTypeError(f"{what}: numbers must be finite")
+        if nonnegative and any(v < 0 for v in values):
+            raise argparse.ArgumentTypeError(f"{what}: numbers must be >= 0 (they scale variances), got {text!r}")
         return values
     return parse
 
@@ -48,29 +50,36 @@ def register(subparsers) -> None:
         "generate-dataset", help="simulate a PF-UCLT team dataset (robots, landmarks, a 3-D object)",
         description="Simulate a PF-UCLT dataset folder (paper Section V). Defaults: 12 x 9 m field, "
                     "10 landmarks, odometry 33 Hz, observations 16.5 Hz, range 3.5 m, occlusions on.")
-    g.add_argument("--robots", type=int, required=True, help="number of robots N")
-    g.add_argument("--duration", type=float, required=True, help="length, s")
-    g.add_argument("--seed", type=int, required=True, help="seed of the numpy random Generator")
-    g.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    g.add_argument("--robots", type=int, required=True, help="number of robots N (required)")
+    g.add_argument("--duration", type=float, required=True, metavar="S", help="length of the dataset, s (required)")
+    g.add_argument("--seed", type=int, required=True, help="seed of the numpy random Generator (required)")
+    g.add_argument("--out", type=Path, required=True, help="dataset folder to write (required)")
     g.add_argument("--field", type=_floats(4, "--field"), default=(-6.0, 6.0, -4.5, 4.5),
-                   metavar="XMIN,XMAX,YMIN,YMAX", help="field bounds, m (default -6,6,-4.5,4.5)")
+                   metavar="XMIN,XMAX,YMIN,YMAX",
+                   help="field bounds, m (default -6,6,-4.5,4.5); negative values work as they are: "
+                        "--field -5,5,-3.5,3.5 or --field=-5,5,-3.5,3.5")
     g.add_argument("--landmarks", type=int, default=10, help="number of landmarks (default 10)")
     g.add_argument("--obs-range", type=_range, default=None, metavar="M",
-                   help="observation range for landmarks and the object, m ('inf': unlimited)")
-    g.add_argument("--landmark-range", type=_range, default=None, metavar="M", help="landmark range, m (default 3.5)")
-    g.add_argument("--target-range", type=_range, default=None, metavar="M", help="object range, m (default 3.5)")
+                   help="observation range of both landmarks and the object, m, or 'inf' for unlimited "
+                        "(default 3.5); --landmark-range and --target-range, when given, take precedence")
+    g.add_argument("--landmark-range", type=_range, default=None, metavar="M",
+                   help="landmark range, m, or 'inf' (default: --obs-range, else 3.5)")
+    g.add_argument("--target-range", type=_range, default=None, metavar="M",
+                   help="object range, m, or 'inf' (default: --obs-range, else 3.5)")
     g.add_argument("--occlusions", action=argparse.BooleanOptionalAction, default=True,
                    help="robots hide landmarks and the object from each other (default on)")
-    g.add_argument("--odom-rate", type=float, default=33.0, metavar="HZ", help="odometry rate (default 33)")
+    g.add_argument("--odom-rate", type=float, default=33.0, metavar="HZ", help="odometry rate, Hz (default 33)")
     g.add_argument("--obs-rate", type=float, default=16.5, metavar="HZ",
-                   help="observation rate; odom-rate / obs-rate must be an integer (default 16.5)")
-    g.add_argument("--odometry-alphas", type=_floats(4, "--odometry-alphas"), default=None, metavar="A1,A2,A3,A4",
-                   help="Table 5.6 alphas, variance form (default 2.25e-4,0.01,0.25,1e-6)")
-    g.add_argument("--noise-scale", type=float, default=1.0, help="multiplies observation noise stds (default 1)")
+                   help="observation rate, Hz; odom-rate / obs-rate must be an integer (default 16.5)")
+    g.add_argument("--odometry-alphas", type=_floats(4, "--odometry-alphas", nonnegative=True), default=None, metavar="A1,A2,A3,A4",
+                   help="Table 5.6 alphas, variance form (rad^2/rad^2, rad^2/m^2, m^2/m^2, m^2/rad^2; "
+                        "default 2.25e-4,0.01,0.25,1e-6)")
+    g.add_argument("--noise-scale", type=float, default=1.0,
+                   help="factor on every observation noise std, dimensionless (default 1)")
     g.add_argument("--target-accel-std", type=float, default=2.0, metavar="M/S2",
-                   help="true object horizontal acceleration std (default 2)")
+                   help="true object horizontal acceleration std, m/s^2 (default 2)")
     g.add_argument("--filter-accel-std", type=float, default=60.0, metavar="M/S2",
-                   help="target_accel_std written to meta.json for the filter (default 60)")
+                   help="target_accel_std written to meta.json for the filter, m/s^2 (default 60)")
     g.set_defaults(handler=_generate)
 
     e = subparsers.add_parser(
@@ -79,8 +88,8 @@ def register(subparsers) -> None:
                     "est_robots.csv, est_target.csv and summary.json.")
     e.add_argument("dataset", type=Path, help="dataset folder")
     e.add_argument("--method", default="pfuclt", choices=METHODS,
-                   help="pfuclt (Algorithm 1), naive (joint PF without rearrangement), independent (one PF "
-                        "per robot, fused), ekf (joint EKF) or mmgo (offline least squares, MMG-O)")
+                   help="pfuclt (Algorithm 1; the default), naive (joint PF without rearrangement), independent "
+                        "(one PF per robot, fused), ekf (joint EKF) or mmgo (offline least squares, MMG-O)")
     e.add_argument("--fusion", default="average", choices=FUSIONS,
                    help="independent: how the robots' object estimates are fused (paper V-A; default average)")
     e.add_argument("--ekf-object-model", default="random-acceleration",
@@ -88,28 +97,35 @@ def register(subparsers) -> None:
                    help="ekf: object model (default random-acceleration, the PFs' model)")
     e.add_argument("--mmgo-stride", type=int, default=1, metavar="K",
                    help="mmgo: every K-th observation time stamp is a trajectory node (default 1)")
-    e.add_argument("--mmgo-iterations", type=int, default=50, help="mmgo: Levenberg-Marquardt iterations at most")
-    e.add_argument("--robot", type=int, default=None, help="id of the robot running the filter (default: first)")
+    e.add_argument("--mmgo-iterations", type=int, default=50, metavar="N",
+                   help="mmgo: at most N Levenberg-Marquardt iterations (default 50)")
+    e.add_argument("--robot", type=int, default=None,
+                   help="id of the robot running the filter (default: the first of meta.json's robots)")
     e.add_argument("--particles", type=int, default=250, help="number of particles M (default 250)")
     e.add_argument("--seed", type=int, default=0, help="seed of the numpy random Generator (default 0)")
-    e.add_argument("--out", type=Path, required=True, help="output folder")
+    e.add_argument("--out", type=Path, required=True, help="output folder (required)")
     e.add_argument("--drop-comm", action="append", default=[], metavar="ROBOT:T0-T1",
-                   help="remove all of a teammate's data in [T0, T1] s (T1 may be 'end'); repeatable")
+                   help="remove all of a teammate's data in [T0, T1] s (T1 may be 'end'); repeatable (default: none)")
     e.add_argument("--drop-vision", action="append", default=[], metavar="ROBOT:T0-T1",
-                   help="remove a robot's observations in [T0, T1] s; repeatable")
+                   help="remove a robot's observations in [T0, T1] s (T1 may be 'end'); repeatable (default: none)")
     e.add_argument("--odometry-model", default="variance", choices=("variance", "linear-std"),
-                   help="variance (Table 5.6, meta.json alphas) or linear-std (authors' code)")
-    e.add_argument("--odometry-alphas", type=_floats(4, "--odometry-alphas"), default=None, metavar="A1,A2,A3,A4",
-                   help="alphas for all robots instead of meta.json's (linear-std default 0.015,0.1,0.5,0.001)")
+                   help="variance (Table 5.6, meta.json alphas; the default) or linear-std (authors' code)")
+    e.add_argument("--odometry-alphas", type=_floats(4, "--odometry-alphas", nonnegative=True), default=None, metavar="A1,A2,A3,A4",
+                   help="alphas for all robots instead of meta.json's (default: meta.json's; with linear-std "
+                        "0.015,0.1,0.5,0.001)")
     e.add_argument("--object-model", default="random-acceleration",
-                   choices=("random-acceleration", "constant-velocity"), help="object motion model")
+                   choices=("random-acceleration", "constant-velocity"),
+                   help="PF object motion model: random-acceleration (paper V; the default) or constant-velocity "
+                        "(paper VI: velocity from a line fitted to the last 10 object estimates)")
     e.add_argument("--accel-std", type=float, default=None, metavar="M/S2",
-                   help="object acceleration std (default: meta.json target_accel_std)")
+                   help="object acceleration std, m/s^2 (default: meta.json's target_accel_std)")
     e.add_argument("--resampling", default="low-variance", choices=("low-variance", "multinomial", "keep-best-half"),
                    help="low-variance (default), multinomial, or keep-best-half (authors' code: the best half "
                         "of the rows kept as is)")
     e.add_argument("--recovery", default="gaussian", choices=("gaussian", "box"),
-                   help="how object sub-particles are redrawn when the object is seen again")
+                   help="how half of the object sub-particles are redrawn when the object is seen again after "
+                        "more than 0.5 s: gaussian (the default; the observation's noise) or box (authors' code: "
+                        "uniform in a +-1 m box around the observation)")
     e.add_argument("--robot-recovery", default="landmarks", choices=("landmarks", "none"),
                    help="landmarks (default): redraw part of a lost robot's sub-particles from its landmark "
                         "observations; none: Algorithm 1 only")
@@ -135,11 +151,14 @@ def _register_bench(subparsers) -> None:
                           description="Median time per full iteration and peak memory for each N, and a linear "
                                       "fit over N, on generated datasets (occlusions on, range 3.5 m).")
     b.add_argument("--robots", default="2,4,6,8,10", help="comma-separated N values (default 2,4,6,8,10)")
-    b.add_argument("--particles", type=int, default=250, help="M (default 250)")
-    b.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive", "independent", "ekf"))
-    b.add_argument("--duration", type=float, default=20.0, help="dataset length per N, s (default 20)")
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
+    b.add_argument("--particles", type=int, default=250, help="number of particles M (default 250)")
+    b.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive", "independent", "ekf"),
+                   help="estimator to time (default pfuclt)")
+    b.add_argument("--duration", type=float, default=20.0, metavar="S", help="dataset length per N, s (default 20)")
+    b.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="the dataset for N robots uses seed S + N, the estimator seed S (default 0)")
+    b.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write the results as JSON (default: print only)")
     b.set_defaults(handler=_bench)
 
 
@@ -240,7 +259,7 @@ def _bench(args) -> int:
         raise InputError(f"--robots {args.robots!r}: expected comma-separated integers") from None
     if not robots or min(robots) < 1 or args.particles < 1 or not args.duration > 0:
         raise InputError("--robots, --particles and --duration must be positive")
-    from occtrack.pfuclt.bench import bench
+    from occtrack.pfuclt.bench import bench, format_linear_fit
 
     report = bench(robots, args.particles, method=args.method, duration=args.duration, seed=args.seed)
     print(f"{'robots':>6} {'particles':>9} {'ms/iter (median)':>17} {'peak MB':>8}")
@@ -248,7 +267,7 @@ def _bench(args) -> int:
         print(f"{r['robots']:>6} {r['particles']:>9} {r['iteration_ms_median']:>17.3f} {r['peak_mb']:>8.2f}")
     fit = report["fit"]
     if fit["slope"] is not None:
-        print(f"linear fit: ms = {fit['slope']:.4f} N + {fit['intercept']:.4f}, R^2 = {fit['r2']:.3f}")
+        print(f"linear fit: {format_linear_fit(fit)}")
     if args.json is not None:
         flat = {"method": report["method"], "results": report["results"], "slope": fit["slope"],
                 "intercept": fit["intercept"], "r2": fit["r2"]}

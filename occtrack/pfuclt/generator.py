@@ -1,6 +1,6 @@
 """Simulated team datasets for PF-UCLT (paper Section V; the authors' random dataset generator).
 
-What is simulated (defaults from the paper and the generator facts in reference-facts.md):
+What is simulated (defaults from the paper and from the authors' public dataset generator):
 
 - a 12 m x 9 m field ([-6, 6] x [-4.5, 4.5], the paper's 9 x 12 m; the authors' code used
   7 x 10 m) with 10 point landmarks placed at random, at least 1.5 m apart;
