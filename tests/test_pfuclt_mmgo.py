@@ -4,7 +4,7 @@ and the analytic residuals / block-tridiagonal solve against an independent CasA
 import numpy as np
 import pytest
 
-from occtrack.pfuclt.baselines.mmgo import MMGOProblem, MMGOSettings, compose_intervals, run_mmgo
+from occtrack.pfuclt.baselines.mmgo import MMGOProblem, MMGOSettings, compose_intervals, pose_from_landmarks, run_mmgo
 from occtrack.pfuclt.baselines.mmgo_linalg import block_tridiagonal_dense, solve_block_tridiagonal
 from occtrack.pfuclt.generator import GeneratorSettings, generate
 from occtrack.pfuclt.metrics import robot_errors, target_errors
@@ -206,6 +206,45 @@ def test_missing_odometry_case_has_zero_motion_factors():
     composed = len(problem.dead_reckoning_increments[0])
     assert len(f.odo_n) > composed                      # the zero-motion factors come after
     assert np.all(f.odo_D[composed:] == 0) and np.all(f.odo_n[composed:] == 1)
+
+
+def test_pose_from_landmarks_recovers_an_exact_pose():
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)])
+        world = rng.uniform(-6, 6, (int(rng.integers(2, 6)), 2))
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        observed = (world - pose[:2]) @ np.array([[c, -s], [s, c]])  # R^T (l - p), row-wise
+        fit = pose_from_landmarks(world, observed)
+        np.testing.assert_allclose(fit[:2], pose[:2], atol=1e-9)
+        assert abs(wrap_angle(fit[2] - pose[2])) < 1e-9
+
+
+def test_start_point_is_reanchored_after_an_odometry_gap():
+    """Robot 2 loses 6 s of data: plain dead reckoning restarts it where it stopped; the start
+    point re-anchors it on its landmarks after the gap, and LM then needs fewer iterations."""
+    ds = generate(GeneratorSettings(robots=3, duration=12.0, landmark_range=3.0, target_range=4.0), np.random.default_rng(5))
+    problem = MMGOProblem(apply_drops(ds, [Drop("comm", 2, 3.0, 9.0)]), MMGOSettings())
+    x0 = problem.dead_reckoning()
+    errors = _pose_errors(ds, problem, x0).reshape(3, problem.K)[1]
+    after = np.flatnonzero(problem.nodes > 9.0)[:5]
+    plain = problem.pack(*problem.unpack(x0))
+    poses, obj = problem.unpack(plain)
+    # Plain dead reckoning of robot 2: odometry composed across the gap with no motion in it.
+    g_n, g_k, D = problem.dead_reckoning_increments
+    inc = np.zeros((problem.K, 3))
+    inc[g_k[g_n == 1]] = D[g_n == 1]
+    track = np.zeros((problem.K, 3))
+    track[0] = problem.factors.pose0[1]
+    for k in range(1, problem.K):
+        c, s = np.cos(track[k - 1, 2]), np.sin(track[k - 1, 2])
+        track[k] = track[k - 1] + [c * inc[k, 0] - s * inc[k, 1], s * inc[k, 0] + c * inc[k, 1], inc[k, 2]]
+    poses[:, 1] = track
+    plain_errors = _pose_errors(ds, problem, problem.pack(poses, obj)).reshape(3, problem.K)[1]
+    assert np.median(errors[after]) < 0.5 * np.median(plain_errors[after]), (errors[after], plain_errors[after])
+    reanchored, unanchored = problem.solve(x0), problem.solve(problem.pack(poses, obj))
+    assert reanchored["cost"] <= unanchored["cost"] * (1 + 1e-6)
+    assert reanchored["iterations"] <= unanchored["iterations"]
 
 
 def _dense(M):

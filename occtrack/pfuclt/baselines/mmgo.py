@@ -258,6 +258,19 @@ def _prior_pieces(f: Factors, poses, obj, N: int, jac: bool) -> list[Piece]:
             Piece(ro, zero[:1], (3 * N + np.arange(3))[None], Jo)]
 
 
+def pose_from_landmarks(world: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """The pose ``(x, y, theta)`` with ``world_i = p + R(theta) observed_i`` in least squares.
+
+    ``world`` (L, 2) landmark map positions, ``observed`` (L, 2) the same landmarks in the robot
+    frame, L >= 2: the 2-D Kabsch / Procrustes fit (rotation from the centred cross and dot
+    products, then the translation of the centroids)."""
+    cw, co = world.mean(axis=0), observed.mean(axis=0)
+    a, b = observed - co, world - cw
+    theta = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([cw[0] - (c * co[0] - s * co[1]), cw[1] - (s * co[0] + c * co[1]), theta])
+
+
 class MMGOProblem:
     """The least-squares problem of one dataset: residuals, normal equations, start point, unpacking.
 
@@ -311,6 +324,7 @@ class MMGOProblem:
         have[g_n, g_k] = True
         have[:, 0] = True
         miss_n, miss_k = np.nonzero(~have)
+        self.odometry_present = have
         dt_miss = nodes[miss_k] - nodes[miss_k - 1]
         miss_std = np.column_stack([s.robot_max_speed * dt_miss, s.robot_max_speed * dt_miss,
                                     s.robot_max_turn_rate * dt_miss]) + s.min_odometry_std
@@ -394,7 +408,15 @@ class MMGOProblem:
     # ------------------------------------------------------------------ helpers
 
     def dead_reckoning(self) -> np.ndarray:
-        """Start point: poses by composing odometry from the prior; object from observations."""
+        """Start point: poses by composing odometry from the prior; object from observations.
+
+        Over an interval with no odometry (a communication gap) dead reckoning cannot move the
+        robot, which then restarts far from its true pose and costs LM tens of iterations. So
+        at the first node after a gap where the robot sees two or more landmarks, its pose is
+        re-anchored by fitting the seen landmarks to the map (:func:`pose_from_landmarks`): the
+        poses dead-reckoned since the gap are moved rigidly onto that fit and the gap's nodes
+        interpolated. Only the start point changes, not the problem.
+        """
         N, K, f = self.N, self.K, self.factors
         poses = np.zeros((K, N, 3))
         poses[0] = f.pose0
@@ -407,6 +429,8 @@ class MMGOProblem:
             poses[k, :, 0] = p[:, 0] + c * inc[k, :, 0] - s * inc[k, :, 1]
             poses[k, :, 1] = p[:, 1] + s * inc[k, :, 0] + c * inc[k, :, 1]
             poses[k, :, 2] = wrap_angle(p[:, 2] + inc[k, :, 2])
+        for n in range(N):
+            self._reanchor_after_gaps(poses[:, n], n)
         obj = np.full((K, 3), np.nan)
         obj[0] = f.target0
         tn, tk, tz = f.tg_n, f.tg_k, f.tg_z
@@ -420,6 +444,39 @@ class MMGOProblem:
             if np.isnan(obj[k, 0]):
                 obj[k] = obj[k - 1]
         return self.pack(poses, obj)
+
+    def _reanchor_after_gaps(self, track: np.ndarray, n: int) -> None:
+        """Re-anchor robot ``n``'s dead-reckoned ``track`` (K, 3) after each odometry gap, in place."""
+        f = self.factors
+        missing = ~self.odometry_present[n]
+        mine = f.lm_n == n
+        k = 1
+        while k < self.K:
+            if not missing[k]:
+                k += 1
+                continue
+            gap_start = k - 1                                   # the last pose before the gap
+            while k < self.K and missing[k]:
+                k += 1
+            anchor = next((j for j in range(k - 1, self.K) if np.count_nonzero(mine & (f.lm_k == j)) >= 2), None)
+            if anchor is None:
+                return
+            rows = mine & (f.lm_k == anchor)
+            fit = pose_from_landmarks(f.lm_xy[rows], f.lm_z[rows])
+            # The rigid motion taking the dead-reckoned anchor pose onto the fit, applied to every
+            # pose dead-reckoned after the gap (their relative motion is right).
+            dth = wrap_angle(fit[2] - track[anchor, 2])
+            c, s = np.cos(dth), np.sin(dth)
+            rel = track[k - 1:, :2] - track[anchor, :2]
+            track[k - 1:, 0] = fit[0] + c * rel[:, 0] - s * rel[:, 1]
+            track[k - 1:, 1] = fit[1] + s * rel[:, 0] + c * rel[:, 1]
+            track[k - 1:, 2] = wrap_angle(track[k - 1:, 2] + dth)
+            # Across the gap, move linearly from the last pose before it to the first after it.
+            a, b = track[gap_start], track[k - 1]
+            w = (self.nodes[gap_start + 1:k - 1] - self.nodes[gap_start]) / (self.nodes[k - 1] - self.nodes[gap_start])
+            track[gap_start + 1:k - 1, :2] = a[:2] + w[:, None] * (b[:2] - a[:2])
+            track[gap_start + 1:k - 1, 2] = wrap_angle(a[2] + w * wrap_angle(b[2] - a[2]))
+            k = anchor + 1
 
     def pack(self, poses: np.ndarray, obj: np.ndarray) -> np.ndarray:
         """x from poses (K, N, 3) and object positions (K, 3): their C-order flattenings, concatenated."""
