@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from server.config import DEFAULT_ENDPOINT
+
 
 def register(subparsers) -> None:
     serve = subparsers.add_parser(
@@ -31,9 +33,8 @@ def register(subparsers) -> None:
     _register_bench(subparsers)
 
 
-DEFAULT_PLANNER_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_PLANNER_ENDPOINT = DEFAULT_ROUTER_ENDPOINT = DEFAULT_ENDPOINT
 DEFAULT_ESTIMATOR_ENDPOINT = "tcp/127.0.0.1:7448"
-DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str, router: bool = False) -> None:
@@ -51,22 +52,9 @@ def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str, r
 
 def _where(settings) -> str:
     """``listening on A, B`` (and ``connected to C``) as the session's config says."""
-    import json
+    from server.config import configured_endpoints
 
-    from server.config import build_config
-
-    config = build_config(settings)
-
-    def endpoints(key: str) -> list[str]:
-        try:
-            value = json.loads(config.get_json(key))
-        except Exception:
-            return []
-        if isinstance(value, dict):  # per-mode form {router: [...], peer: [...], client: [...]}
-            value = value.get(json.loads(config.get_json("mode")), [])
-        return [str(e) for e in value or []]
-
-    listen, connect = endpoints("listen/endpoints"), endpoints("connect/endpoints")
+    listen, connect = configured_endpoints(settings)
     text = f"listening on {', '.join(listen) if listen else 'nothing'}"
     return text + (f", connected to {', '.join(connect)}" if connect else "")
 
@@ -105,13 +93,10 @@ def run_router(args: argparse.Namespace) -> int:
     import logging
     import sys
 
-    from server.config import ZenohSettings, open_session, service_settings
+    from server.config import open_session, service_settings
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if args.config is not None:
-        settings = service_settings(args.config, args.listen, args.connect)
-    else:
-        settings = ZenohSettings(mode="router", listen=tuple(args.listen or (DEFAULT_ROUTER_ENDPOINT,)), connect=tuple(args.connect or ()))
+    settings = service_settings(args.config, args.listen, args.connect, None if args.config else "router", DEFAULT_ROUTER_ENDPOINT)
 
     def run(stop) -> int:
         try:

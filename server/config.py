@@ -58,9 +58,10 @@ def service_settings(config_file: Path | None = None, listen: list[str] | None =
                      mode: str | None = None, default_listen: str = DEFAULT_ENDPOINT) -> ZenohSettings:
     """The settings of ``occtrack serve ...`` from its ``--config``/``--listen``/``--connect``/``--mode`` options.
 
-    ``mode`` (default peer) applies to the built-in config only; a ``client`` session listens
-    nowhere unless ``listen`` says so and must be given ``connect`` (a router, e.g.
-    ``occtrack serve router``): with gossip off, peers do not reach each other through a router.
+    ``mode`` (default peer; ``router`` for ``occtrack serve router``) applies to the built-in
+    config only; a ``client`` session listens nowhere unless ``listen`` says so and must be
+    given ``connect`` (a router, e.g. ``occtrack serve router``): with gossip off, peers do not
+    reach each other through a router.
     """
     if config_file is not None:
         if mode is not None:
@@ -144,6 +145,14 @@ def _endpoint_list(value: Any, mode: Any) -> list[str]:
     if isinstance(value, dict):
         return _endpoint_list(value.get(mode), mode)
     return [str(value)]
+
+
+def configured_endpoints(settings: ZenohSettings) -> tuple[list[str], list[str]]:
+    """The listen and connect endpoints the session of ``settings`` is configured with."""
+    config = build_config(settings)
+    mode = _get(config, "mode")
+    return (_endpoint_list(_get(config, "listen/endpoints"), mode),
+            _endpoint_list(_get(config, "connect/endpoints"), mode))
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:

@@ -228,8 +228,7 @@ def test_start_point_is_reanchored_after_an_odometry_gap():
     x0 = problem.dead_reckoning()
     errors = _pose_errors(ds, problem, x0).reshape(3, problem.K)[1]
     after = np.flatnonzero(problem.nodes > 9.0)[:5]
-    plain = problem.pack(*problem.unpack(x0))
-    poses, obj = problem.unpack(plain)
+    poses, obj = (a.copy() for a in problem.unpack(x0))
     # Plain dead reckoning of robot 2: odometry composed across the gap with no motion in it.
     g_n, g_k, D = problem.dead_reckoning_increments
     inc = np.zeros((problem.K, 3))

@@ -173,7 +173,7 @@ def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measu
     for _, (payload, _, _) in batch:
         target.put(payload)
     if on_measurements:  # none of these is a measurement message: one error each, in order
-        assert wait_for_errors(measurements, errors_before + len(batch)), list(measurements.errors)[-3:]
+        assert wait_for(lambda: measurements.error_count >= errors_before + len(batch), 5.0, poll_s=0.002), list(measurements.errors)[-3:]
     STREAM_T[0] += 1.0
     mean, cov = sample_belief(2)
     beliefs.put(PlanRequest.from_belief(mean, cov, STREAM_T[0], method="chain"))
@@ -184,7 +184,3 @@ def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measu
         if reply.t == STREAM_T[0]:
             break
     assert reply.t == STREAM_T[0] and reply.u.shape == (2, 3)
-
-
-def wait_for_errors(stream, count, timeout=5.0):
-    return wait_for(lambda: stream.error_count >= count, timeout, poll_s=0.002)
