@@ -11,6 +11,7 @@ counter checks the thousand at the end of the run.
 
 import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -176,11 +177,13 @@ def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measu
         assert wait_for(lambda: measurements.error_count >= errors_before + len(batch), 5.0, poll_s=0.002), list(measurements.errors)[-3:]
     STREAM_T[0] += 1.0
     mean, cov = sample_belief(2)
-    beliefs.put(PlanRequest.from_belief(mean, cov, STREAM_T[0], method="chain"))
-    reply = None
-    for _ in range(100):  # replies to earlier examples' beliefs may come first
-        reply = beliefs.get(timeout=5.0)
-        assert reply is not None, f"no cmd; service errors {svc.stats.errors}"
-        if reply.t == STREAM_T[0]:
-            break
+    valid = PlanRequest.from_belief(mean, cov, STREAM_T[0], method="chain")
+    # The belief publisher drops under congestion (latest wins, docs/protocol.md), and a large
+    # hostile payload can fill its queue: the valid belief is re-sent until its cmd comes back.
+    reply, deadline = None, time.monotonic() + 10.0
+    while (reply is None or reply.t != STREAM_T[0]) and time.monotonic() < deadline:
+        beliefs.put(valid)
+        while (reply := beliefs.get(timeout=0.5)) is not None and reply.t != STREAM_T[0]:
+            pass  # replies to earlier beliefs
+    assert reply is not None, f"no cmd within 10 s; service errors {svc.stats.errors}"
     assert reply.t == STREAM_T[0] and reply.u.shape == (2, 3)
