@@ -171,7 +171,7 @@ class PlannerClient:
 
     def wait_for_service(self, timeout: float = 5.0) -> bool:
         """Whether a planning service's queryable matches ``plan_key`` within ``timeout`` s."""
-        return _wait_until(lambda: self._querier.matching_status, timeout)
+        return _wait_until(lambda: self._querier.matching_status.matching, timeout)
 
     def alive(self, timeout: float = 1.0) -> bool:
         """Whether the liveliness token ``<prefix>/<team>/alive/planner`` exists now."""
@@ -304,7 +304,7 @@ class BeliefStream:
 
     def wait_ready(self, timeout: float = 5.0) -> bool:
         """Whether the service subscribes to this team's beliefs within ``timeout`` s."""
-        return _wait_until(lambda: self._publisher.matching_status, timeout)
+        return _wait_until(lambda: self._publisher.matching_status.matching, timeout)
 
     def put(self, belief: Any) -> None:
         self._publisher.put(belief if isinstance(belief, (bytes, bytearray)) else belief.encode())

@@ -116,6 +116,28 @@ def schema_verdict(payload):
     return None
 
 
+def check_valid_by_chance(payload, ok, answer):
+    """A mutation that happens to be valid gets the planner's answer; if it carries a
+    ``deadline_ms`` (a replacement may draw 0.25 ms), ``deadline_exceeded`` is also correct:
+    on a loaded machine planning may not start within it (docs/protocol.md)."""
+    request = decode_plan_request(payload, LIMIT, methods=PLANNERS)
+    if ok:
+        np.testing.assert_allclose(decode_plan_reply(answer).u, expected_u(request), rtol=0, atol=1e-12)
+        return
+    error = decode_error_reply(answer)
+    assert request.deadline_ms is not None and error.error == "deadline_exceeded", error
+
+
+def test_valid_by_chance_accepts_a_missed_deadline_only_with_one():
+    mean, cov = sample_belief(2, 0)
+    obj = PlanRequest.from_belief(mean, cov, 0.0, method="chain").to_object()
+    missed = json.dumps({"error": "deadline_exceeded", "message": "deadline_ms ran out"}).encode()
+    with pytest.raises(AssertionError):
+        check_valid_by_chance(json.dumps(obj).encode(), False, missed)
+    obj["deadline_ms"] = 0.25
+    check_valid_by_chance(json.dumps(obj).encode(), False, missed)
+
+
 hostile_messages = hostile().map(lambda h: ("hostile", h))
 valid_messages = valid_objects().map(lambda obj: ("valid", json.dumps(obj).encode()))
 messages = st.one_of(valid_messages, hostile_messages)
@@ -136,7 +158,7 @@ def test_hostile_requests_interleaved_with_valid_ones(client, batch):
         ok, answer = client.plan_raw(payload, timeout=5.0, key=f"occtrack/{team}/plan")
         verdict = code or schema_verdict(payload)
         if verdict is None:  # a random replacement that happens to be valid
-            assert ok, answer[:300]
+            check_valid_by_chance(payload, ok, answer)
             continue
         assert not ok, f"expected {verdict}, got a plan"
         error = decode_error_reply(answer)
