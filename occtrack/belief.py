@@ -104,7 +104,10 @@ def update_all(
 def measurement_weights(model: TeamModel, mean: Any, deltas: Sequence[Any]) -> list[Any]:
     """``delta_m^2 / r_m`` per measurement, with ``r_m`` the per-axis noise variance at ``mean``:
     the weight with which measurement ``m`` adds ``H_m^T H_m`` to the information matrix."""
-    return [delta * delta / model.noise_variance(model.distance_sq(mean, m)) for m, delta in zip(model.measurements, deltas)]
+    return [
+        delta * delta / model.noise_variance(model.distance_sq(mean, m))
+        for m, delta in zip(model.measurements, deltas, strict=True)
+    ]
 
 
 def information_update(model: TeamModel, cov: Any, weights: Any) -> Any:

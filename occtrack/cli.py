@@ -2,26 +2,25 @@
 
 Each sub-command lives in a small module that exposes ``register(subparsers)``; the
 module only imports argparse at import time and defers numpy, CasADi and the rest to the
-handler, so that ``occtrack --help`` stays instant.
+handler, so that ``occtrack --help`` stays instant. occtrack's own commands are listed
+here; the planners' and the services' commands are contributed by their packages through
+the entry-point group ``occtrack.commands`` (:mod:`occtrack.plugins`), so this package
+imports nothing above it.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 
+from occtrack.commands import experiment, simulate
 from occtrack.errors import InputError
+from occtrack.pfuclt import commands as pfuclt_commands
+from occtrack.plugins import COMMANDS, contributions
 
-#: Modules that contribute sub-commands, in the order they appear in ``--help``.
-COMMAND_MODULES = (
-    "occtrack.commands.simulate",
-    "occtrack.commands.bench",
-    "occtrack.commands.experiment",
-    "occtrack.pfuclt.commands",
-    "server.commands",
-)
+#: occtrack's own command modules, in the order they appear in ``--help``; contributed ones follow.
+COMMAND_MODULES = (simulate, experiment, pfuclt_commands)
 
 
 #: Options whose value is a comma-separated list of numbers that may start with a minus sign
@@ -59,25 +58,16 @@ def join_negative_values(argv: list[str], options=NEGATIVE_VALUE_OPTIONS) -> lis
     return out
 
 
-def command_group(subparsers, name: str, help: str, metavar: str = "TARGET"):
-    """The sub-command list of the parent command ``name`` (``bench``, ``experiment``, ...),
-    created by whichever module asks first, so that several modules add targets to one parent."""
-    parent = subparsers.choices.get(name)
-    if parent is None:
-        parent = subparsers.add_parser(name, help=help)
-        parent.set_defaults(handler=lambda args: (parent.print_help(), 2)[1])
-        parent.occtrack_group = parent.add_subparsers(dest=f"{name}_target", metavar=metavar)
-    return parent.occtrack_group
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="occtrack",
         description="Occlusion-aware multi-robot tracking: MPC planning, PF-UCLT estimation, Zenoh services.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(subparsers)
+    for module in COMMAND_MODULES:
+        module.register(subparsers)
+    for ep in contributions(COMMANDS):
+        ep.load()(subparsers)
     return parser
 
 

@@ -84,10 +84,10 @@ def _convert(key: str, value: Any, annotation: Any, meta: Mapping[str, Any]) -> 
         if not isinstance(value, bool):
             raise InputError(f"{key}: expected true or false, got {value!r}")
         return value
-    if annotation is str:
+    if annotation is str or origin is typing.Literal:
         if not isinstance(value, str):
             raise InputError(f"{key}: expected a string, got {value!r}")
-        choices = meta.get("choices")
+        choices = typing.get_args(annotation) if origin is typing.Literal else meta.get("choices")
         if choices and value not in choices:
             raise InputError(f"{key}: must be one of {', '.join(choices)}; got {value!r}")
         return value
@@ -103,7 +103,7 @@ def _convert(key: str, value: Any, annotation: Any, meta: Mapping[str, Any]) -> 
                 raise InputError(f"{key}: expected {len(item_types)} items, got {len(value)}")
         return tuple(
             _convert(f"{key}[{index}]", item, item_type, meta)
-            for index, (item, item_type) in enumerate(zip(value, item_types))
+            for index, (item, item_type) in enumerate(zip(value, item_types, strict=True))
         )
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
@@ -120,9 +120,7 @@ def from_mapping(cls: type, mapping: Mapping[str, Any], prefix: str = "") -> Any
     unknown = sorted(set(mapping) - set(fields))
     if unknown:
         where = f"{prefix}." if prefix else ""
-        raise InputError(
-            f"{where}{unknown[0]}: unknown key (allowed here: {', '.join(sorted(fields))})"
-        )
+        raise InputError(f"{where}{unknown[0]}: unknown key (allowed here: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, field in fields.items():
         key = f"{prefix}.{name}" if prefix else name

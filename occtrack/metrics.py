@@ -8,10 +8,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from occtrack.tracking import loss_episodes
+
 
 def run_metrics(log) -> dict:
-    """Per-run figures: planar tracking error (mean, max), mean target covariance trace, step time."""
+    """Per-run figures: planar tracking error (mean, max), mean target covariance trace, step
+    time, and the target losses by the belief's criterion (:func:`occtrack.tracking.loss_episodes`,
+    over steps ``1..K``: ``lost_steps``, ``losses`` episodes, ``reacquire_s`` durations of the
+    episodes that ended, ``lost_at_end``)."""
     errors = log.errors
+    episodes = loss_episodes(log.cov_traces[1:], log.lost_std, log.found_std)
     return {
         "seed": int(log.seed),
         "steps": int(log.steps),
@@ -19,9 +25,15 @@ def run_metrics(log) -> dict:
         "max_error_m": float(errors.max()) if errors.size else math.nan,
         "mean_target_cov_trace": float(log.cov_traces[1:].mean()) if errors.size else math.nan,
         "step_ms_median": float(np.median(log.solve_ms)) if errors.size else math.nan,
-        "visible_fraction_target": float(log.visible[:, log_target_columns(log)].any(axis=1).mean()) if errors.size else math.nan,
+        "visible_fraction_target": float(log.visible[:, log_target_columns(log)].any(axis=1).mean())
+        if errors.size
+        else math.nan,
         "iterations_median": float(np.median(log.iterations)) if errors.size else math.nan,
         "statuses": dict(Counter(log.statuses)),
+        "lost_steps": int(sum(e.duration_steps(len(errors)) for e in episodes)),
+        "losses": len(episodes),
+        "reacquire_s": [round((e.end - e.start) * log.dt, 6) for e in episodes if e.end is not None],
+        "lost_at_end": bool(episodes and episodes[-1].end is None),
     }
 
 
@@ -44,4 +56,9 @@ def summarize(runs: Sequence[dict]) -> dict:
         "max_error_m_std": stat("max_error_m", np.std),
         "mean_target_cov_trace": stat("mean_target_cov_trace", np.mean),
         "step_ms_median": stat("step_ms_median", np.median),
+        "lost_steps": int(sum(r.get("lost_steps", 0) for r in runs)),
+        "losses": int(sum(r.get("losses", 0) for r in runs)),
+        "runs_with_loss": int(sum(1 for r in runs if r.get("losses", 0))),
+        "permanent_losses": int(sum(1 for r in runs if r.get("lost_at_end"))),
+        "reacquire_s": [s for r in runs for s in r.get("reacquire_s", [])],
     }

@@ -121,7 +121,7 @@ class TeamModel:
     body_radius: float
 
     @classmethod
-    def from_scenario(cls, scenario) -> "TeamModel":
+    def from_scenario(cls, scenario) -> TeamModel:
         return cls(
             layout=StateLayout(scenario.n_quads),
             dt=scenario.dt,
@@ -163,7 +163,9 @@ class TeamModel:
     def process_noise(self) -> np.ndarray:
         """``V Q V^T`` of Eq. 5d: velocity noise on quadrotors, white acceleration on the target."""
         Q = np.zeros((self.layout.dim, self.layout.dim))
-        Q[self.layout.quads, self.layout.quads] = (self.quad_motion_std * self.dt) ** 2 * np.eye(3 * self.layout.n_quads)
+        Q[self.layout.quads, self.layout.quads] = (self.quad_motion_std * self.dt) ** 2 * np.eye(
+            3 * self.layout.n_quads
+        )
         dt, var = self.dt, self.target_accel_std**2
         t = self.layout.target.start
         for axis in range(2):
@@ -195,10 +197,9 @@ class TeamModel:
     def distance_sq(self, x, measurement: Measurement):
         camera = self.camera_position(x, measurement.camera)
         body = self.body_position(x, measurement.body)
-        return sum((b - c) * (b - c) for b, c in zip(body, camera))
+        return sum((b - c) * (b - c) for b, c in zip(body, camera, strict=True))
 
     def clip_controls(self, u: np.ndarray) -> np.ndarray:
         """Controls inside the box ``|u| <= max_speed`` (paper Sec. IV), NaN replaced by 0."""
         u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0)
         return np.clip(u, -self.max_speed, self.max_speed)
-

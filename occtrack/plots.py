@@ -54,7 +54,9 @@ def plot_top_view(log, scenario, path: Path, instants: int = 4) -> Path:
     ax.plot(log.target_est[:, 0], log.target_est[:, 1], "C3--", lw=1, label="target (estimate)")
     n = log.quads_true.shape[1]
     for i in range(n):
-        ax.plot(log.quads_true[:, i, 0], log.quads_true[:, i, 1], f"C{i % 10}-", lw=0.7, alpha=0.6, label=f"q{i} (true)")
+        ax.plot(
+            log.quads_true[:, i, 0], log.quads_true[:, i, 1], f"C{i % 10}-", lw=0.7, alpha=0.6, label=f"q{i} (true)"
+        )
     picks = np.linspace(0, log.steps, instants + 1, dtype=int)[1:]
     gcam = scenario.global_camera.position
     for k in picks:

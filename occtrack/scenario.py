@@ -2,7 +2,7 @@
 
 A scenario file (``scenarios/*.toml``) has the top-level keys ``name``, ``steps`` and ``dt``
 and the tables ``[camera]``, ``[global_camera]``, ``[quadrotors]``, ``[target]``,
-``[trajectory]`` and ``[planner]``. Every key, its unit and its default is listed by
+``[trajectory]``, ``[tracking]`` and ``[planner]``. Every key, its unit and its default is listed by
 ``occtrack scenario-keys`` and in ``docs/scenarios.md``. Unknown keys and out-of-range
 values are rejected with an :class:`~occtrack.errors.InputError` that names the key.
 """
@@ -20,9 +20,18 @@ from typing import Any
 
 from occtrack.config import describe, from_mapping, setting, to_mapping
 from occtrack.errors import InputError
-
-Vec2 = tuple[float, float]
-Vec3 = tuple[float, float, float]
+from occtrack.trajectory_settings import (  # noqa: F401  (re-exported: part of a scenario's vocabulary)
+    TRAJECTORY_KINDS,
+    Figure8Trajectory,
+    RandomWalkTrajectory,
+    SpiralTrajectory,
+    Trajectory,
+    Vec2,
+    Vec3,
+    Vec4,
+    WaypointsTrajectory,
+    trajectory_outside,
+)
 
 
 @dataclass(frozen=True)
@@ -35,12 +44,43 @@ class CameraSettings:
     earlier tracker used k = 5 with sigma = 0.03 m, which leaves almost no information at 2 m.
     """
 
-    half_angle_x: float = setting(0.35, unit="rad", doc="half field-of-view angle about the camera's y axis (spans x)", min=0.0, max=1.5, exclusive_min=True)
-    half_angle_y: float = setting(0.35, unit="rad", doc="half field-of-view angle about the camera's x axis (spans y)", min=0.0, max=1.5, exclusive_min=True)
+    half_angle_x: float = setting(
+        0.35,
+        unit="rad",
+        doc="half field-of-view angle about the camera's y axis (spans x)",
+        min=0.0,
+        max=1.5,
+        exclusive_min=True,
+    )
+    half_angle_y: float = setting(
+        0.35,
+        unit="rad",
+        doc="half field-of-view angle about the camera's x axis (spans y)",
+        min=0.0,
+        max=1.5,
+        exclusive_min=True,
+    )
     near: float = setting(0.05, unit="m", doc="nearest visible depth below the camera", min=0.0)
-    far: float = setting(3.0, unit="m", doc="farthest visible depth below the camera (the pyramid is 3 m deep in the paper)", min=0.0, exclusive_min=True)
-    noise_std: float = setting(0.02, unit="m", doc="measurement standard deviation at zero distance (sigma of R = sigma^2 (1 + k^2 d^4) I)", min=0.0, exclusive_min=True)
-    noise_growth: float = setting(1.0, unit="1/m^2", doc="k of R = sigma^2 (1 + k^2 d^4) I: quartic growth of the covariance with distance", min=0.0)
+    far: float = setting(
+        3.0,
+        unit="m",
+        doc="farthest visible depth below the camera (the pyramid is 3 m deep in the paper)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    noise_std: float = setting(
+        0.02,
+        unit="m",
+        doc="measurement standard deviation at zero distance (sigma of R = sigma^2 (1 + k^2 d^4) I)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    noise_growth: float = setting(
+        1.0,
+        unit="1/m^2",
+        doc="k of R = sigma^2 (1 + k^2 d^4) I: quartic growth of the covariance with distance",
+        min=0.0,
+    )
 
     def __post_init__(self) -> None:
         if self.near >= self.far:
@@ -62,18 +102,28 @@ class QuadrotorSettings:
     initial_positions: tuple[Vec3, ...] = setting(
         (),
         unit="m",
-        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: a ring of 0.4 m radius with altitudes from 2.6 m down to 1.4 m",
+        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: a ring of 0.4 m radius "
+        "with altitudes from 2.6 m down to 1.4 m",
     )
-    body_radius: float = setting(0.15, unit="m", doc="radius of the horizontal disc a quadrotor occupies; it occludes cameras above it", min=0.0)
-    motion_noise_std: float = setting(0.1, unit="m/s", doc="velocity noise of the true motion (paper Sec. IV), also the filter's process noise", min=0.0)
-    max_speed: float = setting(1.0, unit="m/s", doc="control bound per axis, |u| <= max_speed (paper Sec. IV)", min=0.0, exclusive_min=True)
-    initial_std: float = setting(0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True)
+    body_radius: float = setting(
+        0.15, unit="m", doc="radius of the horizontal disc a quadrotor occupies; it occludes cameras above it", min=0.0
+    )
+    motion_noise_std: float = setting(
+        0.1,
+        unit="m/s",
+        doc="velocity noise of the true motion (paper Sec. IV), also the filter's process noise",
+        min=0.0,
+    )
+    max_speed: float = setting(
+        1.0, unit="m/s", doc="control bound per axis, |u| <= max_speed (paper Sec. IV)", min=0.0, exclusive_min=True
+    )
+    initial_std: float = setting(
+        0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
+    )
 
     def __post_init__(self) -> None:
         if self.initial_positions and len(self.initial_positions) != self.count:
-            raise ValueError(
-                f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}"
-            )
+            raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
 
     def start_positions(self) -> tuple[Vec3, ...]:
         """The configured start positions, or the default ring layout."""
@@ -91,85 +141,113 @@ class QuadrotorSettings:
 class TargetSettings:
     """The ground target and the constant-velocity model the filter keeps of it (paper Sec. IV)."""
 
-    accel_std: float = setting(0.5, unit="m/s^2", doc="white-acceleration noise of the filter's constant-velocity model", min=0.0, exclusive_min=True)
-    initial_std: float = setting(0.05, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True)
-    initial_velocity_std: float = setting(0.2, unit="m/s", doc="standard deviation of the initial velocity estimate, per axis", min=0.0, exclusive_min=True)
+    accel_std: float = setting(
+        0.5,
+        unit="m/s^2",
+        doc="white-acceleration noise of the filter's constant-velocity model",
+        min=0.0,
+        exclusive_min=True,
+    )
+    initial_std: float = setting(
+        0.05, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
+    )
+    initial_velocity_std: float = setting(
+        0.2,
+        unit="m/s",
+        doc="standard deviation of the initial velocity estimate, per axis",
+        min=0.0,
+        exclusive_min=True,
+    )
 
 
 @dataclass(frozen=True)
-class Figure8Trajectory:
-    """Lissajous figure eight centred on ``center``: x = ax sin(w t), y = ay sin(2 w t)."""
+class TrackingSettings:
+    """When the target counts as lost, where it can be, and whether planners search for it
+    (:mod:`occtrack.tracking`). The paper assumes tracking never fails (Sec. III-A)."""
 
-    kind: str = setting("figure8", doc="trajectory kind", choices=("figure8",))
-    amplitude_x: float = setting(2.0, unit="m", doc="half width of the eight along x", min=0.0)
-    amplitude_y: float = setting(1.0, unit="m", doc="half height of the eight along y", min=0.0)
-    period: float = setting(12.0, unit="s", doc="time for one full eight (12 s: an evading target peaking at 1.05 m/s per axis, the quadrotors' per-axis bound, and 1.48 m/s in the plane)", min=0.0, exclusive_min=True)
-    center: Vec2 = setting((0.0, 0.0), unit="m", doc="centre of the eight")
-
-
-@dataclass(frozen=True)
-class SpiralTrajectory:
-    """Archimedean spiral out of ``center``; radius grows to ``max_radius`` then circles."""
-
-    kind: str = setting("spiral", doc="trajectory kind", choices=("spiral",))
-    max_radius: float = setting(0.8, unit="m", doc="final radius (0.8 m gives the paper's about 1.6 m x 1.6 m)", min=0.0)
-    period: float = setting(6.0, unit="s", doc="time for one turn (6 s: 0.84 m/s on the outer circle)", min=0.0, exclusive_min=True)
-    growth_time: float = setting(25.0, unit="s", doc="time to reach max_radius", min=0.0, exclusive_min=True)
-    center: Vec2 = setting((0.0, 0.0), unit="m", doc="centre of the spiral")
-
-
-@dataclass(frozen=True)
-class RandomWalkTrajectory:
-    """Random walk of fixed step length in a uniformly random direction each step (seeded)."""
-
-    kind: str = setting("random_walk", doc="trajectory kind", choices=("random_walk",))
-    step_length: float = setting(0.03, unit="m", doc="distance moved per time step (paper: 0.03 m)", min=0.0)
-    start: Vec2 = setting((0.0, 0.0), unit="m", doc="start position")
-
-
-@dataclass(frozen=True)
-class WaypointsTrajectory:
-    """A user's target path: ``[t, x, y]`` waypoints joined by straight lines (held at the last
-    point, or repeated with ``repeat``). In a scenario file the points come inline or from a CSV
-    file with header ``t,x,y`` (``file``, relative to the scenario file)."""
-
-    kind: str = setting("waypoints", doc="trajectory kind", choices=("waypoints",))
-    points: tuple[Vec3, ...] = setting(((0.0, 0.0, 0.0),), unit="s, m, m", doc="waypoints [t, x, y], times strictly increasing from t >= 0")
-    repeat: bool = setting(False, doc="start the path over after its last waypoint (period = last t)")
+    workspace: Vec4 = setting(
+        (-5.0, 5.0, -5.0, 5.0),
+        unit="m",
+        doc="[x_min, x_max, y_min, y_max] the target moves in; its estimate is kept inside",
+    )
+    lost_std: float = setting(
+        0.15,
+        unit="m",
+        doc="target position std sqrt(tr(Sigma_target) / 2) above which the target counts as lost",
+        min=0.0,
+        exclusive_min=True,
+    )
+    found_std: float = setting(
+        0.1,
+        unit="m",
+        doc="std below which a lost target counts as found again (hysteresis; below lost_std)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    recovery: bool = setting(
+        True,
+        doc="optimising planners search for a lost target (climb, spread the cameras over its probable region, "
+        "sweep) and hand back once it is found",
+    )
+    search_altitude: float = setting(
+        0.0,
+        unit="m",
+        doc="altitude of the highest quadrotor in a search; 0: 0.3 m below the camera's far plane (the widest "
+        "view that motion noise does not push out of range)",
+        min=0.0,
+    )
 
     def __post_init__(self) -> None:
-        times = [p[0] for p in self.points]
-        if not times:
-            raise ValueError("points: at least one waypoint is needed")
-        if times[0] < 0 or any(b <= a for a, b in zip(times, times[1:])):
-            raise ValueError("points: times must start at t >= 0 s and increase strictly")
-        if self.repeat and times[-1] <= 0:
-            raise ValueError("repeat: needs a last waypoint time > 0 s")
-
-
-Trajectory = Figure8Trajectory | SpiralTrajectory | RandomWalkTrajectory | WaypointsTrajectory
-TRAJECTORY_KINDS: dict[str, type] = {
-    "figure8": Figure8Trajectory,
-    "spiral": SpiralTrajectory,
-    "random_walk": RandomWalkTrajectory,
-    "waypoints": WaypointsTrajectory,
-}
+        x_min, x_max, y_min, y_max = self.workspace
+        if not (x_min < x_max and y_min < y_max):
+            raise ValueError(f"workspace: expected x_min < x_max and y_min < y_max, got {list(self.workspace)}")
+        if self.found_std >= self.lost_std:
+            raise ValueError(f"found_std: must be below lost_std ({self.lost_std} m), got {self.found_std} m")
 
 
 @dataclass(frozen=True)
 class PlannerSettings:
     """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
 
-    method: str = setting("ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)")
+    method: str = setting(
+        "ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)"
+    )
     horizon: int = setting(2, unit="steps", doc="planning horizon h", min=1, max=100)
     alpha: float = setting(1e6, unit="1/m^2", doc="weight of tr(Sigma_target)", min=0.0)
     beta: float = setting(1e2, unit="1/m^2", doc="weight of the collision cost", min=0.0)
     gamma: float = setting(1.0, unit="s^2/m^2", doc="weight of |u|^2", min=0.0)
-    collision_distance_sq: float = setting(0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0)
-    availability_slope: float = setting(5.0, unit="1/m", doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)", min=0.0, exclusive_min=True)
+    collision_distance_sq: float = setting(
+        0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0
+    )
+    availability_slope: float = setting(
+        5.0,
+        unit="1/m",
+        doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)",
+        min=0.0,
+        exclusive_min=True,
+    )
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
-    continuation: tuple[float, ...] = setting((), unit="1/m", doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); empty: availability_slope alone", min=0.0, exclusive_min=True)
-    samples: int = setting(200, doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)", min=1, max=1_000_000)
+    visibility_margin_time: float = setting(
+        0.3,
+        unit="s",
+        doc="the target counts as visible (Eq. 7) only as far inside a view as it moves in this time at its "
+        "estimated speed; 0: the paper's availability",
+        min=0.0,
+    )
+    continuation: tuple[float, ...] = setting(
+        (),
+        unit="1/m",
+        doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); "
+        "empty: availability_slope alone",
+        min=0.0,
+        exclusive_min=True,
+    )
+    samples: int = setting(
+        200,
+        doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)",
+        min=1,
+        max=1_000_000,
+    )
 
 
 @dataclass(frozen=True)
@@ -184,13 +262,19 @@ class Scenario:
     quadrotors: QuadrotorSettings = dataclasses.field(default_factory=QuadrotorSettings)
     target: TargetSettings = dataclasses.field(default_factory=TargetSettings)
     trajectory: Trajectory = dataclasses.field(default_factory=Figure8Trajectory)
+    tracking: TrackingSettings = dataclasses.field(default_factory=TrackingSettings)
     planner: PlannerSettings = dataclasses.field(default_factory=PlannerSettings)
 
     @property
     def n_quads(self) -> int:
         return self.quadrotors.count
 
-    def replace(self, **changes: Any) -> "Scenario":
+    @property
+    def search_altitude(self) -> float:
+        """Altitude of a search for a lost target (m): the setting, or 0.3 m below the far plane."""
+        return self.tracking.search_altitude or max(self.camera.far - 0.3, self.camera.near + 0.1)
+
+    def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
 
@@ -208,7 +292,20 @@ def scenario_from_mapping(mapping: Mapping[str, Any]) -> Scenario:
     data = dict(mapping)
     trajectory = _trajectory_from_mapping(data.pop("trajectory")) if "trajectory" in data else Figure8Trajectory()
     scenario = from_mapping(Scenario, data)
-    return dataclasses.replace(scenario, trajectory=trajectory)
+    return check_scenario(dataclasses.replace(scenario, trajectory=trajectory))
+
+
+def check_scenario(scenario: Scenario) -> Scenario:
+    """``scenario`` if its tables agree with each other; an :class:`InputError` naming the key otherwise."""
+    outside = trajectory_outside(scenario.trajectory, scenario.tracking.workspace)
+    if outside:
+        raise InputError(f"trajectory: {outside} lies outside tracking.workspace {list(scenario.tracking.workspace)}")
+    if scenario.tracking.search_altitude > scenario.camera.far:
+        raise InputError(
+            f"tracking.search_altitude: {scenario.tracking.search_altitude} m is above camera.far "
+            f"({scenario.camera.far} m); the ground would be out of view"
+        )
+    return scenario
 
 
 def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
@@ -232,9 +329,7 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     for path in searched:
         if path.is_file():
             return path
-    raise InputError(
-        f"scenario {str(name_or_path)!r}: no such file (looked at {', '.join(str(p) for p in searched)})"
-    )
+    raise InputError(f"scenario {str(name_or_path)!r}: no such file (looked at {', '.join(str(p) for p in searched)})")
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -258,7 +353,7 @@ def _with_waypoints_file(trajectory: dict, base: Path) -> dict:
     import csv
 
     if trajectory.get("kind") != "waypoints":
-        raise InputError("trajectory.file: only for kind = \"waypoints\"")
+        raise InputError('trajectory.file: only for kind = "waypoints"')
     if "points" in trajectory:
         raise InputError("trajectory.file: give either points or file, not both")
     name = trajectory["file"]
@@ -291,6 +386,12 @@ def scenario_keys() -> list[tuple[str, str, str, str]]:
     rows = [row for row in describe(Scenario) if not row[0].startswith("trajectory")]
     for kind, cls in TRAJECTORY_KINDS.items():
         rows.extend((f"{key} ({kind})", *rest) for key, *rest in describe(cls, "trajectory"))
-    rows.append(("trajectory.file (waypoints)", "(none)", "", "CSV file with header t,x,y read into points (path relative to the scenario file)"))
+    rows.append(
+        (
+            "trajectory.file (waypoints)",
+            "(none)",
+            "",
+            "CSV file with header t,x,y read into points (path relative to the scenario file)",
+        )
+    )
     return rows
-

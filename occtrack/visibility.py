@@ -32,9 +32,7 @@ def signed_distances(model: TeamModel, x: Any, occlusions: bool = True) -> list[
     for measurement in model.measurements:
         camera = model.camera_position(x, measurement.camera)
         body = model.body_position(x, measurement.body)
-        occluders = (
-            [model.body_position(x, k) for k in occluder_indices(model, measurement)] if occlusions else []
-        )
+        occluders = [model.body_position(x, k) for k in occluder_indices(model, measurement)] if occlusions else []
         distances.append(signed_distance_to_view(camera, body, occluders, model.view, model.body_radius))
     return distances
 
@@ -54,6 +52,15 @@ def true_visibility(model: TeamModel, x_true: np.ndarray) -> np.ndarray:
     return np.asarray(signed_distance_function(model)(x_true)).ravel() < 0.0
 
 
-def availabilities(model: TeamModel, x: Any, slope: float, occlusions: bool = True) -> list[Any]:
-    """Soft availability ``delta`` (paper Eq. 7) of every measurement at state ``x``."""
-    return [availability(sd, slope) for sd in signed_distances(model, x, occlusions)]
+def availabilities(
+    model: TeamModel, x: Any, slope: float, occlusions: bool = True, target_margin: Any = 0.0
+) -> list[Any]:
+    """Soft availability ``delta`` (paper Eq. 7) of every measurement at state ``x``.
+
+    ``target_margin`` (m) shifts the signed distance of every measurement of the target, so that
+    the target counts as visible only when it is that far inside a view (0: the paper's Eq. 7).
+    """
+    return [
+        availability(sd + target_margin if m.body == TARGET else sd, slope)
+        for m, sd in zip(model.measurements, signed_distances(model, x, occlusions), strict=True)
+    ]

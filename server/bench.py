@@ -52,7 +52,12 @@ def round_trip(method: str, count: int) -> dict:
             started = time.perf_counter()
             client.plan(request, timeout=30.0)
             remote.append((time.perf_counter() - started) * 1e3)
-    result = {"method": method, "requests": count, "in_process": _percentiles(local), "round_trip": _percentiles(remote)}
+    result = {
+        "method": method,
+        "requests": count,
+        "in_process": _percentiles(local),
+        "round_trip": _percentiles(remote),
+    }
     result["overhead_median_ms"] = result["round_trip"]["median_ms"] - result["in_process"]["median_ms"]
     return result
 
@@ -104,21 +109,43 @@ def throughput(method: str, teams: int, seconds: float) -> dict:
         elapsed = time.monotonic() - began
     total = sum(counts)
     flat = [x for per in latencies for x in per] or [float("nan")]
-    return {"method": method, "teams": teams, "seconds": elapsed, "replies": total, "replies_per_s": total / elapsed,
-            "per_team_min": min(counts), "per_team_max": max(counts), "latency": _percentiles(flat), "failures": failures}
+    return {
+        "method": method,
+        "teams": teams,
+        "seconds": elapsed,
+        "replies": total,
+        "replies_per_s": total / elapsed,
+        "per_team_min": min(counts),
+        "per_team_max": max(counts),
+        "latency": _percentiles(flat),
+        "failures": failures,
+    }
 
 
-def bench_service(method: str = "chain", requests: int = 500, teams: int = 10, seconds: float = 3.0, json_path: Path | None = None) -> dict:
+def bench_service(
+    method: str = "chain", requests: int = 500, teams: int = 10, seconds: float = 3.0, json_path: Path | None = None
+) -> dict:
     rt = round_trip(method, requests)
-    print(f"plan round trip over loopback ({method}, {requests} requests, 3 quads): median {rt['round_trip']['median_ms']:.3f} ms, "
-          f"p99 {rt['round_trip']['p99_ms']:.3f} ms", flush=True)
-    print(f"in-process planner, same requests:                median {rt['in_process']['median_ms']:.3f} ms, "
-          f"p99 {rt['in_process']['p99_ms']:.3f} ms", flush=True)
+    print(
+        f"plan round trip over loopback ({method}, {requests} requests, 3 quads): median "
+        f"{rt['round_trip']['median_ms']:.3f} ms, "
+        f"p99 {rt['round_trip']['p99_ms']:.3f} ms",
+        flush=True,
+    )
+    print(
+        f"in-process planner, same requests:                median {rt['in_process']['median_ms']:.3f} ms, "
+        f"p99 {rt['in_process']['p99_ms']:.3f} ms",
+        flush=True,
+    )
     print(f"overhead at the median: {rt['overhead_median_ms']:.3f} ms (goal: under 2 ms)", flush=True)
     tp = throughput(method, teams, seconds)
-    print(f"throughput with {teams} teams at once: {tp['replies_per_s']:.0f} replies/s over {tp['seconds']:.1f} s "
-          f"(per team {tp['per_team_min']}-{tp['per_team_max']} replies; round trip median {tp['latency']['median_ms']:.2f} ms, "
-          f"p99 {tp['latency']['p99_ms']:.2f} ms)", flush=True)
+    print(
+        f"throughput with {teams} teams at once: {tp['replies_per_s']:.0f} replies/s over {tp['seconds']:.1f} s "
+        f"(per team {tp['per_team_min']}-{tp['per_team_max']} replies; round trip median "
+        f"{tp['latency']['median_ms']:.2f} ms, "
+        f"p99 {tp['latency']['p99_ms']:.2f} ms)",
+        flush=True,
+    )
     for failure in tp["failures"]:
         print(f"  failure: {failure}", flush=True)
     result = {"round_trip": rt, "throughput": tp}

@@ -23,13 +23,20 @@ def _name(common_name: str):
     from cryptography import x509
     from cryptography.x509.oid import NameOID
 
-    return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "occtrack test"), x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
+    return x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "occtrack test"),
+            x509.NameAttribute(NameOID.COMMON_NAME, common_name),
+        ]
+    )
 
 
 def _write_key(key, path: Path) -> None:
     from cryptography.hazmat.primitives import serialization
 
-    path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
+    path.write_bytes(
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
     path.chmod(0o600)
 
 
@@ -38,7 +45,7 @@ def _certificate(subject: str, issuer_name, issuer_key, public_key, *, ca: bool,
     from cryptography.hazmat.primitives import hashes
     from cryptography.x509.oid import ExtendedKeyUsageOID
 
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     builder = (
         x509.CertificateBuilder()
         .subject_name(_name(subject))
@@ -50,12 +57,24 @@ def _certificate(subject: str, issuer_name, issuer_key, public_key, *, ca: bool,
         .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True)
     )
     if ca:
-        builder = builder.add_extension(x509.KeyUsage(True, False, False, False, False, True, True, False, False), critical=True)
+        builder = builder.add_extension(
+            x509.KeyUsage(True, False, False, False, False, True, True, False, False), critical=True
+        )
     else:
-        builder = builder.add_extension(x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True)
-        usage = [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH] if server else [ExtendedKeyUsageOID.CLIENT_AUTH]
+        builder = builder.add_extension(
+            x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True
+        )
+        usage = (
+            [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            if server
+            else [ExtendedKeyUsageOID.CLIENT_AUTH]
+        )
         builder = builder.add_extension(x509.ExtendedKeyUsage(usage), critical=False)
-        names = [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))] if server else [x509.DNSName(subject)]
+        names = (
+            [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
+            if server
+            else [x509.DNSName(subject)]
+        )
         builder = builder.add_extension(x509.SubjectAlternativeName(names), critical=False)
     return builder.sign(issuer_key, hashes.SHA256())
 
@@ -77,7 +96,9 @@ def make_pki(folder: str | Path, clients: tuple[str, ...] = ("robot", "intruder"
     (folder / "ca.pem").write_bytes(_pem(ca))
     for name, server in (("service", True), *((c, False) for c in clients)):
         key = ec.generate_private_key(ec.SECP256R1())
-        cert = _certificate("occtrack-service" if server else name, ca.subject, ca_key, key.public_key(), ca=False, server=server)
+        cert = _certificate(
+            "occtrack-service" if server else name, ca.subject, ca_key, key.public_key(), ca=False, server=server
+        )
         (folder / f"{name}.pem").write_bytes(_pem(cert))
         _write_key(key, folder / f"{name}.key")
     if rogue:
@@ -86,10 +107,18 @@ def make_pki(folder: str | Path, clients: tuple[str, ...] = ("robot", "intruder"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m server.certs", description="Write throw-away test certificates for the TLS/mTLS configs.")
+    parser = argparse.ArgumentParser(
+        prog="python -m server.certs", description="Write throw-away test certificates for the TLS/mTLS configs."
+    )
     parser.add_argument("folder", type=Path)
-    parser.add_argument("names", nargs="*", default=["robot", "intruder"], help="client common names (default robot intruder)")
-    parser.add_argument("--rogue", action="store_true", help="also a CA and a robot certificate the service does not trust, in FOLDER/rogue")
+    parser.add_argument(
+        "names", nargs="*", default=["robot", "intruder"], help="client common names (default robot intruder)"
+    )
+    parser.add_argument(
+        "--rogue",
+        action="store_true",
+        help="also a CA and a robot certificate the service does not trust, in FOLDER/rogue",
+    )
     args = parser.parse_args(argv)
     make_pki(args.folder, tuple(args.names), args.rogue)
     print(f"wrote {args.folder}/ca.pem, service.pem/.key, " + ", ".join(f"{n}.pem/.key" for n in args.names))

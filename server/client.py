@@ -28,15 +28,22 @@ import collections
 import logging
 import threading
 import time
-from typing import Any
+from typing import Any, Literal
 
+from occtrack.errors import RemotePlanningError
 from server.config import DEFAULT_ENDPOINT, ZenohSettings, client_settings, open_session, undeclare_all
+from server.keys import DEFAULT_PREFIX, TeamLeaf, is_prefix, is_team_name, team_key
 from server.schema import ENCODING, PlanReply, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply
 
 log = logging.getLogger("occtrack.server.client")
 
+#: What :attr:`PlannerClient.events` records about the planning service.
+ServiceEvent = Literal["available", "lost", "recovered"]
+#: The key a :class:`BeliefStream` puts on: beliefs, or measurement messages.
+StreamLeaf = Literal[TeamLeaf.BELIEF, TeamLeaf.MEASUREMENTS]
 
-class ServiceError(RuntimeError):
+
+class ServiceError(RemotePlanningError):
     """The service answered with an error reply: ``code`` (see ``docs/protocol.md``) and message."""
 
     def __init__(self, code: str, message: str) -> None:
@@ -45,7 +52,7 @@ class ServiceError(RuntimeError):
         self.message = message
 
 
-class ServiceTimeout(TimeoutError):
+class ServiceTimeout(TimeoutError, RemotePlanningError):
     """No planner service answered in time (none running, unreachable, or too slow)."""
 
 
@@ -79,12 +86,17 @@ class PlannerClient:
     reachable within ``connect_timeout`` seconds.
     """
 
-    def __init__(self, team: str, config: ZenohSettings | str | list[str] | None = None, prefix: str = "occtrack", connect_timeout: float = 5.0, on_status=None) -> None:
-        from server.planner_service import PREFIX_PATTERN, TEAM_PATTERN
-
-        if not TEAM_PATTERN.match(team):
+    def __init__(
+        self,
+        team: str,
+        config: ZenohSettings | str | list[str] | None = None,
+        prefix: str = DEFAULT_PREFIX,
+        connect_timeout: float = 5.0,
+        on_status=None,
+    ) -> None:
+        if not is_team_name(team):
             raise ValueError(f"team: {team!r} must be letters, digits, '_', '.', '-' (at most 64, no '/')")
-        if not PREFIX_PATTERN.match(prefix):
+        if not is_prefix(prefix):
             raise ValueError(f"prefix: {prefix!r} must be key chunks separated by '/'")
         if config is None:
             config = client_settings(DEFAULT_ENDPOINT, connect_timeout)
@@ -92,11 +104,11 @@ class PlannerClient:
             config = client_settings(list(config) if not isinstance(config, str) else config, connect_timeout)
         self.team = team
         self.prefix = prefix
-        self.plan_key = f"{prefix}/{team}/plan"
+        self.plan_key = self.key(TeamLeaf.PLAN)
         self._session = open_session(config)
         self._streams: list[BeliefStream] = []
         #: ``(monotonic time, "available" | "lost" | "recovered", message)``, newest last.
-        self.events: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=1000)
+        self.events: collections.deque[tuple[float, ServiceEvent, str]] = collections.deque(maxlen=1000)
         self.recoveries = 0
         self._on_status = on_status
         self._lost_at: float | None = None
@@ -116,6 +128,10 @@ class PlannerClient:
     def session(self):
         return self._session
 
+    def key(self, leaf: TeamLeaf) -> str:
+        """``<prefix>/<team>/<leaf>`` of this client's team."""
+        return team_key(self.prefix, self.team, leaf)
+
     def _on_matching(self, status) -> None:
         try:
             self._on_matching_change(bool(status.matching))
@@ -125,6 +141,7 @@ class PlannerClient:
     def _on_matching_change(self, matching: bool) -> None:
         with self._status_lock:
             now = time.monotonic()
+            event: ServiceEvent
             if matching and not self._seen_service:
                 self._seen_service = True
                 event, message = "available", f"{self.plan_key}: planner service available"
@@ -163,7 +180,7 @@ class PlannerClient:
         if not self._session.is_closed():
             self._session.close()
 
-    def __enter__(self) -> "PlannerClient":
+    def __enter__(self) -> PlannerClient:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -175,10 +192,12 @@ class PlannerClient:
 
     def alive(self, timeout: float = 1.0) -> bool:
         """Whether the liveliness token ``<prefix>/<team>/alive/planner`` exists now."""
-        replies = self._session.liveliness().get(f"{self.prefix}/{self.team}/alive/planner", timeout=timeout)
+        replies = self._session.liveliness().get(self.key(TeamLeaf.ALIVE), timeout=timeout)
         return any(reply.ok is not None for reply in replies)
 
-    def plan_raw(self, payload: bytes, timeout: float = 2.0, encoding: str | None = ENCODING, key: str | None = None) -> tuple[bool, bytes]:
+    def plan_raw(
+        self, payload: bytes, timeout: float = 2.0, encoding: str | None = ENCODING, key: str | None = None
+    ) -> tuple[bool, bytes]:
         """Send raw ``payload`` to ``key`` (default ``plan_key``); ``(True, reply)`` or ``(False, error)``."""
         started = time.monotonic()
         if not self.wait_for_service(timeout):
@@ -205,18 +224,18 @@ class PlannerClient:
         except SchemaError as exc:
             raise ServiceError("internal", f"the service's reply breaks the protocol: {exc}") from None
 
-    def stream(self, keep: int = 1) -> "BeliefStream":
+    def stream(self, keep: int = 1) -> BeliefStream:
         """Pub/sub mode: put beliefs on ``<prefix>/<team>/belief``, receive ``cmd`` replies."""
         stream = BeliefStream(self, keep)
         self._streams.append(stream)
         return stream
 
-    def measurement_stream(self, keep: int = 1000) -> "BeliefStream":
+    def measurement_stream(self, keep: int = 1000) -> BeliefStream:
         """Measurement mode: put :class:`~server.measurements.MeasurementMessage` objects on
         ``<prefix>/<team>/measurements`` (reliable, blocking: every one must arrive), receive
         ``cmd`` replies with :meth:`BeliefStream.get` and beliefs with
         :meth:`BeliefStream.get_estimate`."""
-        stream = BeliefStream(self, keep, leaf="measurements")
+        stream = BeliefStream(self, keep, leaf=TeamLeaf.MEASUREMENTS)
         self._streams.append(stream)
         return stream
 
@@ -225,14 +244,13 @@ class BeliefStream:
     """Beliefs (or measurements) out, commands in. Keeps the ``keep`` newest replies (1:
     latest wins); in measurement mode also the ``keep`` newest estimates."""
 
-    def __init__(self, client: PlannerClient, keep: int = 1, leaf: str = "belief") -> None:
+    def __init__(self, client: PlannerClient, keep: int = 1, leaf: StreamLeaf = TeamLeaf.BELIEF) -> None:
         import zenoh
 
         if keep < 1:
             raise ValueError(f"keep: must be >= 1, got {keep}")
         self._client = client
         session = client.session
-        base = f"{client.prefix}/{client.team}"
         self._replies: collections.deque[PlanReply] = collections.deque(maxlen=keep)
         self._estimates: collections.deque[PlanRequest] = collections.deque(maxlen=keep)
         self.errors: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
@@ -241,9 +259,9 @@ class BeliefStream:
         self._cond = threading.Condition()
         self._entities: list[Any] = []
         try:
-            measurements = leaf == "measurements"
+            measurements = leaf == TeamLeaf.MEASUREMENTS
             self._publisher = session.declare_publisher(
-                f"{base}/{leaf}",
+                client.key(leaf),
                 encoding=ENCODING,
                 congestion_control=zenoh.CongestionControl.BLOCK if measurements else zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.INTERACTIVE_HIGH,
@@ -251,9 +269,9 @@ class BeliefStream:
             )
             self._entities.append(self._publisher)
             if measurements:
-                self._entities.append(session.declare_subscriber(f"{base}/estimate", self._on_estimate))
-            self._entities.append(session.declare_subscriber(f"{base}/cmd", self._on_cmd))
-            self._entities.append(session.declare_subscriber(f"{base}/error", self._on_error))
+                self._entities.append(session.declare_subscriber(client.key(TeamLeaf.ESTIMATE), self._on_estimate))
+            self._entities.append(session.declare_subscriber(client.key(TeamLeaf.CMD), self._on_cmd))
+            self._entities.append(session.declare_subscriber(client.key(TeamLeaf.ERROR), self._on_error))
         except BaseException:
             self.close()
             raise
@@ -318,7 +336,7 @@ class BeliefStream:
         if self in self._client._streams:
             self._client._streams.remove(self)
 
-    def __enter__(self) -> "BeliefStream":
+    def __enter__(self) -> BeliefStream:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -13,17 +13,31 @@ def register(subparsers) -> None:
     serve = subparsers.add_parser(
         "serve",
         help="run a Zenoh service (planner, estimator, router)",
-        description="Run an occtrack service over Eclipse Zenoh. Sessions are loopback-only with scouting off unless --config says otherwise.",
+        description="Run an occtrack service over Eclipse Zenoh. Sessions are loopback-only with scouting off "
+        "unless --config says otherwise.",
     )
     services = serve.add_subparsers(dest="service", metavar="SERVICE")
     planner = services.add_parser(
         "planner",
-        help="plan for any number of teams: queryable <prefix>/<team>/plan, streams <prefix>/<team>/belief and /measurements -> cmd (+ estimate)",
+        help="plan for any number of teams: queryable <prefix>/<team>/plan, streams <prefix>/<team>/belief and "
+        "/measurements -> cmd (+ estimate)",
         description="Serve the belief-space planners over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
     )
     _add_zenoh_options(planner, DEFAULT_PLANNER_ENDPOINT)
-    planner.add_argument("--idle-release", type=float, default=300.0, metavar="S", help="release a team's planner and token after S seconds without traffic (default 300)")
-    planner.add_argument("--max-payload-bytes", type=int, default=None, metavar="N", help="refuse requests larger than N bytes (default 1048576)")
+    planner.add_argument(
+        "--idle-release",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="release a team's planner and token after S seconds without traffic (default 300)",
+    )
+    planner.add_argument(
+        "--max-payload-bytes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="refuse requests larger than N bytes (default 1048576)",
+    )
     planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
     planner.set_defaults(handler=run_planner)
@@ -40,14 +54,46 @@ DEFAULT_ESTIMATOR_ENDPOINT = "tcp/127.0.0.1:7448"
 def _add_zenoh_options(parser: argparse.ArgumentParser, default_endpoint: str, router: bool = False) -> None:
     """--config, --listen, --connect (and --mode, --prefix for services), --log-level."""
     mode = "router" if router else "peer"
-    parser.add_argument("--config", type=Path, default=None, metavar="ZENOH.json5", help=f"Zenoh config file; replaces the safe default ({mode}, listen {default_endpoint}, no scouting) entirely")
-    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help=f"listen endpoint, e.g. {default_endpoint} (repeatable; default {default_endpoint}, none with --mode client; overrides the config's)")
-    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to (repeatable; overrides the config's). To go through `occtrack serve router`, "
-                        "use --mode client too: with gossip off, peers do not reach each other through a router" if not router else "endpoint to connect to, e.g. another router (repeatable; overrides the config's)")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="ZENOH.json5",
+        help=f"Zenoh config file; replaces the safe default ({mode}, listen {default_endpoint}, no scouting) entirely",
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"listen endpoint, e.g. {default_endpoint} (repeatable; default {default_endpoint}, none with "
+        "--mode client; overrides the config's)",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint to connect to (repeatable; overrides the config's). To go through `occtrack serve router`, "
+        "use --mode client too: with gossip off, peers do not reach each other through a router"
+        if not router
+        else "endpoint to connect to, e.g. another router (repeatable; overrides the config's)",
+    )
     if not router:
-        parser.add_argument("--mode", default=None, choices=("peer", "client"), help="session mode of the built-in config (default peer); client: connect to a router given by --connect and listen nowhere")
+        parser.add_argument(
+            "--mode",
+            default=None,
+            choices=("peer", "client"),
+            help="session mode of the built-in config (default peer); client: connect to a router given by "
+            "--connect and listen nowhere",
+        )
         parser.add_argument("--prefix", default="occtrack", help="key expression prefix (default occtrack)")
-    parser.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default WARNING)")
+    parser.add_argument(
+        "--log-level",
+        default="WARNING",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log level (default WARNING)",
+    )
 
 
 def _where(settings) -> str:
@@ -63,16 +109,31 @@ def _register_estimator(services) -> None:
     est = services.add_parser(
         "estimator",
         help="robot K's PF-UCLT instance: <prefix>/<team>/robot/*/{odom,landmarks,target,sync} -> robot/<K>/estimate",
-        description="Run one PF-UCLT instance (the paper's decentralised design: one per robot) over Zenoh. Stops cleanly on SIGINT or SIGTERM.",
+        description="Run one PF-UCLT instance (the paper's decentralised design: one per robot) over Zenoh. "
+        "Stops cleanly on SIGINT or SIGTERM.",
     )
     est.add_argument("--team", required=True, help="team name")
     est.add_argument("--robot", type=int, required=True, help="id of the robot this instance runs on")
-    est.add_argument("--map", type=Path, required=True, metavar="landmarks.csv", help="landmark map (id,x,y; docs/pfuclt.md)")
-    est.add_argument("--meta", type=Path, default=None, metavar="meta.json", help="team, priors and noise (docs/pfuclt.md; default: meta.json beside --map)")
+    est.add_argument(
+        "--map", type=Path, required=True, metavar="landmarks.csv", help="landmark map (id,x,y; docs/pfuclt.md)"
+    )
+    est.add_argument(
+        "--meta",
+        type=Path,
+        default=None,
+        metavar="meta.json",
+        help="team, priors and noise (docs/pfuclt.md; default: meta.json beside --map)",
+    )
     est.add_argument("--particles", type=int, default=250, help="M (default 250)")
     est.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
     est.add_argument("--seed", type=int, default=0)
-    est.add_argument("--latency", type=float, default=0.5, metavar="S", help="wall seconds of silence after which a robot is not waited for (default 0.5)")
+    est.add_argument(
+        "--latency",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="wall seconds of silence after which a robot is not waited for (default 0.5)",
+    )
     _add_zenoh_options(est, DEFAULT_ESTIMATOR_ENDPOINT)
     est.set_defaults(handler=run_estimator)
 
@@ -96,7 +157,9 @@ def run_router(args: argparse.Namespace) -> int:
     from server.config import open_session, service_settings
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    settings = service_settings(args.config, args.listen, args.connect, None if args.config else "router", DEFAULT_ROUTER_ENDPOINT)
+    settings = service_settings(
+        args.config, args.listen, args.connect, None if args.config else "router", DEFAULT_ROUTER_ENDPOINT
+    )
 
     def run(stop) -> int:
         try:
@@ -119,16 +182,22 @@ def run_router(args: argparse.Namespace) -> int:
 
 
 def _register_bench(subparsers) -> None:
-    """``occtrack bench service``, attached to the ``bench`` command of occtrack.commands.bench."""
-    from occtrack.cli import command_group
+    """``occtrack bench service``, attached to the shared ``bench`` command."""
+    from occtrack.commands.groups import bench_targets
 
-    nested = command_group(subparsers, "bench", "benchmarks that print figures (not timed tests)")
+    nested = bench_targets(subparsers)
     b = nested.add_parser(
         "service",
         help="round trip of `plan` over loopback Zenoh beside the in-process planner, and throughput with 10 teams",
-        description="Starts a planning service in this process on a free loopback port, sends the same requests through a PlannerClient and to an in-process planner, and prints the median and 99th percentile of both and the overhead; then the throughput with --teams teams at once.",
+        description="Starts a planning service in this process on a free loopback port, sends the same "
+        "requests through a PlannerClient and to an in-process planner, and prints the median and "
+        "99th percentile of both and the overhead; then the throughput with --teams teams at once.",
     )
-    b.add_argument("--method", default="chain", help="planner (default chain: planning time is negligible, so the figures show the transport)")
+    b.add_argument(
+        "--method",
+        default="chain",
+        help="planner (default chain: planning time is negligible, so the figures show the transport)",
+    )
     b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
     b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
     b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
@@ -203,11 +272,23 @@ def run_estimator(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     meta, landmarks = load_team(args.meta or args.map.parent / "meta.json", args.map)
-    settings = EstimatorSettings(prefix=args.prefix, team=args.team, robot=args.robot, particles=args.particles, method=args.method, seed=args.seed, latency_s=args.latency)
+    settings = EstimatorSettings(
+        prefix=args.prefix,
+        team=args.team,
+        robot=args.robot,
+        particles=args.particles,
+        method=args.method,
+        seed=args.seed,
+        latency_s=args.latency,
+    )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_ESTIMATOR_ENDPOINT)
 
     def on_ready(service) -> None:
-        print(f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), {_where(zenoh_settings)}, zid {service.session.zid()}", flush=True)
+        print(
+            f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), "
+            f"{_where(zenoh_settings)}, zid {service.session.zid()}",
+            flush=True,
+        )
 
     try:
         stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, meta, landmarks, stop, on_ready))
@@ -216,7 +297,12 @@ def run_estimator(args: argparse.Namespace) -> int:
 
         raise InputError(f"estimator service: {exc}") from None
     errors = ", ".join(f"{code} {count}" for code, count in sorted(stats.errors.items())) or "none"
-    print(f"occtrack estimator service stopped: {stats.messages} messages, {stats.iterations} iterations, {stats.late} late, errors: {errors}", file=sys.stderr, flush=True)
+    print(
+        f"occtrack estimator service stopped: {stats.messages} messages, {stats.iterations} iterations, "
+        f"{stats.late} late, errors: {errors}",
+        file=sys.stderr,
+        flush=True,
+    )
     return 0
 
 
@@ -239,7 +325,11 @@ def run_planner(args: argparse.Namespace) -> int:
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
 
     def on_ready(service) -> None:
-        print(f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, zid {service.session.zid()}", flush=True)
+        print(
+            f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, zid "
+            f"{service.session.zid()}",
+            flush=True,
+        )
 
     try:
         stats = _serve_until_signal(lambda stop: serve(zenoh_settings, settings, stop, on_ready))

@@ -22,12 +22,14 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 from occtrack.errors import InputError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-MODES = ("peer", "client", "router")
+#: Zenoh session modes.
+SessionMode = Literal["peer", "client", "router"]
+MODES: tuple[SessionMode, ...] = get_args(SessionMode)
 #: Metadata key a user's file sets to ``true`` to allow non-loopback endpoints and scouting.
 ALLOW_NETWORK_KEY = ("occtrack", "allow_network")
 
@@ -36,7 +38,7 @@ ALLOW_NETWORK_KEY = ("occtrack", "allow_network")
 class ZenohSettings:
     """How to open one Zenoh session. Endpoints are Zenoh locators, e.g. ``tcp/127.0.0.1:7447``."""
 
-    mode: str = "peer"
+    mode: SessionMode = "peer"
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     connect: tuple[str, ...] = ()
     #: A JSON5 Zenoh config that replaces the defaults (mode, listen, connect are then ignored
@@ -54,8 +56,13 @@ class ZenohSettings:
             raise InputError(f"connect_wait_s: must be >= 0 s, got {self.connect_wait_s}")
 
 
-def service_settings(config_file: Path | None = None, listen: list[str] | None = None, connect: list[str] | None = None,
-                     mode: str | None = None, default_listen: str = DEFAULT_ENDPOINT) -> ZenohSettings:
+def service_settings(
+    config_file: Path | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    mode: SessionMode | None = None,
+    default_listen: str = DEFAULT_ENDPOINT,
+) -> ZenohSettings:
     """The settings of ``occtrack serve ...`` from its ``--config``/``--listen``/``--connect``/``--mode`` options.
 
     ``mode`` (default peer; ``router`` for ``occtrack serve router``) applies to the built-in
@@ -66,7 +73,11 @@ def service_settings(config_file: Path | None = None, listen: list[str] | None =
     if config_file is not None:
         if mode is not None:
             raise InputError("--mode: not with --config (set mode in the config file)")
-        return ZenohSettings(config_file=Path(config_file), listen_override=tuple(listen) if listen else None, connect_override=tuple(connect) if connect else None)
+        return ZenohSettings(
+            config_file=Path(config_file),
+            listen_override=tuple(listen) if listen else None,
+            connect_override=tuple(connect) if connect else None,
+        )
     mode = mode or "peer"
     if mode == "client" and not connect:
         raise InputError("--mode client: needs --connect ENDPOINT (the router to connect to)")
@@ -151,8 +162,10 @@ def configured_endpoints(settings: ZenohSettings) -> tuple[list[str], list[str]]
     """The listen and connect endpoints the session of ``settings`` is configured with."""
     config = build_config(settings)
     mode = _get(config, "mode")
-    return (_endpoint_list(_get(config, "listen/endpoints"), mode),
-            _endpoint_list(_get(config, "connect/endpoints"), mode))
+    return (
+        _endpoint_list(_get(config, "listen/endpoints"), mode),
+        _endpoint_list(_get(config, "connect/endpoints"), mode),
+    )
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:
@@ -196,7 +209,10 @@ def check_config(config) -> None:
     if problems and not (allows_network(config) and len(network) == len(problems)):
         hint = " (set them explicitly"
         if network:  # the opt-in lifts the scouting and endpoint checks, never the mode one
-            hint += ", or, for scouting and non-loopback endpoints, put metadata: { occtrack: { allow_network: true } } in your --config file"
+            hint += (
+                ", or, for scouting and non-loopback endpoints, put metadata: "
+                "{ occtrack: { allow_network: true } } in your --config file"
+            )
         raise InputError("unsafe Zenoh config: " + "; ".join(problems) + hint + ")")
 
 

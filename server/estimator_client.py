@@ -28,6 +28,7 @@ import numpy as np
 from server.client import pop_within
 from server.config import ZenohSettings, client_settings, open_session, undeclare_all
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, RobotMessage, decode_estimate
+from server.keys import DEFAULT_PREFIX, RobotLeaf, robot_key
 from server.schema import ENCODING, SchemaError, decode_error_reply
 
 
@@ -40,17 +41,26 @@ def _settings(config: ZenohSettings | str | list[str], timeout: float) -> ZenohS
 class RobotPublisher:
     """Puts one robot's odometry and observations on ``<prefix>/<team>/robot/<id>/...``."""
 
-    def __init__(self, team: str, robot: int, config: ZenohSettings | str | list[str], prefix: str = "occtrack", connect_timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        team: str,
+        robot: int,
+        config: ZenohSettings | str | list[str],
+        prefix: str = DEFAULT_PREFIX,
+        connect_timeout: float = 5.0,
+    ) -> None:
         import zenoh
 
         self.team, self.robot, self.prefix = team, int(robot), prefix
         self._session = open_session(_settings(config, connect_timeout))
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[RobotLeaf, Any] = {}
         try:
             for leaf in (*LEAVES, SYNC):
                 self._publishers[leaf] = self._session.declare_publisher(
-                    f"{prefix}/{team}/robot/{self.robot}/{leaf}", encoding=ENCODING,
-                    congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA,
+                    robot_key(prefix, team, self.robot, leaf),
+                    encoding=ENCODING,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    priority=zenoh.Priority.DATA,
                 )
         except BaseException:
             self.close()
@@ -75,14 +85,16 @@ class RobotPublisher:
         self.sent += 1
 
     def odom(self, t: float, dx: float, dy: float, dtheta: float) -> None:
-        self.put(RobotMessage("odom", float(t), self.robot, np.array([dx, dy, dtheta], dtype=float)))
+        self.put(RobotMessage(RobotLeaf.ODOM, float(t), self.robot, np.array([dx, dy, dtheta], dtype=float)))
 
     def landmarks(self, t: float, rows) -> None:
         rows = np.asarray(rows, dtype=float).reshape(-1, 6)
-        self.put(RobotMessage("landmarks", float(t), self.robot, rows[:, 1:], rows[:, 0].astype(np.int64)))
+        self.put(RobotMessage(RobotLeaf.LANDMARKS, float(t), self.robot, rows[:, 1:], rows[:, 0].astype(np.int64)))
 
     def target(self, t: float, x: float, y: float, z: float, var_x: float, var_y: float, var_z: float) -> None:
-        self.put(RobotMessage("target", float(t), self.robot, np.array([x, y, z, var_x, var_y, var_z], dtype=float)))
+        self.put(
+            RobotMessage(RobotLeaf.TARGET, float(t), self.robot, np.array([x, y, z, var_x, var_y, var_z], dtype=float))
+        )
 
     def sync(self, t: float) -> None:
         """Tell the estimators that this robot has sent everything up to ``t``."""
@@ -98,7 +110,7 @@ class RobotPublisher:
         if not self._session.is_closed():
             self._session.close()
 
-    def __enter__(self) -> "RobotPublisher":
+    def __enter__(self) -> RobotPublisher:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -108,7 +120,15 @@ class RobotPublisher:
 class EstimatorClient:
     """Receives ``<prefix>/<team>/robot/<robot>/estimate`` (``robot=None``: every instance's)."""
 
-    def __init__(self, team: str, robot: int | None, config: ZenohSettings | str | list[str], prefix: str = "occtrack", connect_timeout: float = 5.0, keep: int = 100_000) -> None:
+    def __init__(
+        self,
+        team: str,
+        robot: int | None,
+        config: ZenohSettings | str | list[str],
+        prefix: str = DEFAULT_PREFIX,
+        connect_timeout: float = 5.0,
+        keep: int = 100_000,
+    ) -> None:
         self.team, self.robot, self.prefix = team, robot, prefix
         self._estimates: collections.deque[EstimateMessage] = collections.deque(maxlen=keep)
         self.errors: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
@@ -117,8 +137,9 @@ class EstimatorClient:
         who = "*" if robot is None else str(int(robot))
         self._entities: list[Any] = []
         try:
-            self._entities.append(self._session.declare_subscriber(f"{prefix}/{team}/robot/{who}/estimate", self._on_estimate))
-            self._entities.append(self._session.declare_subscriber(f"{prefix}/{team}/robot/{who}/error", self._on_error))
+            estimate, error = (robot_key(prefix, team, who, leaf) for leaf in (RobotLeaf.ESTIMATE, RobotLeaf.ERROR))
+            self._entities.append(self._session.declare_subscriber(estimate, self._on_estimate))
+            self._entities.append(self._session.declare_subscriber(error, self._on_error))
         except BaseException:
             self.close()
             raise
@@ -142,7 +163,8 @@ class EstimatorClient:
 
     def alive(self, robot: int, timeout: float = 1.0) -> bool:
         """Whether robot ``robot``'s estimator token exists."""
-        replies = self._session.liveliness().get(f"{self.prefix}/{self.team}/robot/{int(robot)}/alive/estimator", timeout=timeout)
+        token = robot_key(self.prefix, self.team, int(robot), RobotLeaf.ALIVE)
+        replies = self._session.liveliness().get(token, timeout=timeout)
         return any(r.ok is not None for r in replies)
 
     def get(self, timeout: float = 1.0) -> EstimateMessage | None:
@@ -153,7 +175,7 @@ class EstimatorClient:
         if not self._session.is_closed():
             self._session.close()
 
-    def __enter__(self) -> "EstimatorClient":
+    def __enter__(self) -> EstimatorClient:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -168,7 +190,7 @@ def play_dataset(ds, publishers: dict[int, RobotPublisher], rate: float | None =
     (``None``: as fast as possible). Returns the number of messages put."""
     from occtrack.pfuclt.runner import step_times
 
-    od, lo, to = ds.odometry, ds.landmark_obs, ds.target_obs
+    od, lo, to = ds.odometry, ds.landmark_obs, ds.object_obs
     start, sent = time.monotonic(), 0
     for t in step_times(ds):
         if rate is not None:
@@ -180,14 +202,30 @@ def play_dataset(ds, publishers: dict[int, RobotPublisher], rate: float | None =
             if pub is None:
                 continue
             for i in np.flatnonzero((od["t"] == t) & (od["robot"] == robot)):
-                pub.odom(t, od["dx"][i], od["dy"][i], od["dtheta"][i]); sent += 1
+                pub.odom(t, od["dx"][i], od["dy"][i], od["dtheta"][i])
+                sent += 1
             rows = np.flatnonzero((lo["t"] == t) & (lo["robot"] == robot))
             if len(rows):
-                pub.landmarks(t, np.column_stack([lo["landmark"][rows], lo["x"][rows], lo["y"][rows], lo["var_x"][rows], lo["var_y"][rows], lo["cov_xy"][rows]])); sent += 1
+                pub.landmarks(
+                    t,
+                    np.column_stack(
+                        [
+                            lo["landmark"][rows],
+                            lo["x"][rows],
+                            lo["y"][rows],
+                            lo["var_x"][rows],
+                            lo["var_y"][rows],
+                            lo["cov_xy"][rows],
+                        ]
+                    ),
+                )
+                sent += 1
             for i in np.flatnonzero((to["t"] == t) & (to["robot"] == robot)):
-                pub.target(t, to["x"][i], to["y"][i], to["z"][i], to["var_x"][i], to["var_y"][i], to["var_z"][i]); sent += 1
+                pub.target(t, to["x"][i], to["y"][i], to["z"][i], to["var_x"][i], to["var_y"][i], to["var_z"][i])
+                sent += 1
     times = step_times(ds)
     if len(times):
         for pub in publishers.values():
-            pub.sync(float(times[-1]) + 1e-9); sent += 1
+            pub.sync(float(times[-1]) + 1e-9)
+            sent += 1
     return sent

@@ -28,12 +28,23 @@ from typing import Any
 
 import numpy as np
 
-from server.schema import MAX_ABS_COV, MAX_ABS_STATE, SchemaError, _json_type, array, check_fields, number, parse_json_object
+from server.keys import RobotLeaf
+from server.schema import (
+    MAX_ABS_COV,
+    MAX_ABS_STATE,
+    SchemaError,
+    _json_type,
+    array,
+    check_fields,
+    number,
+    parse_json_object,
+)
 
 MAX_ROBOT_ID = 2**31 - 1
 MAX_OBSERVATIONS = 4096
-LEAVES = ("odom", "landmarks", "target")
-SYNC = "sync"
+#: The kinds of robot message, each on the key leaf of its name.
+LEAVES = (RobotLeaf.ODOM, RobotLeaf.LANDMARKS, RobotLeaf.TARGET)
+SYNC = RobotLeaf.SYNC
 
 
 def _encode(obj: dict[str, Any]) -> bytes:
@@ -49,12 +60,12 @@ def _positive(value: Any, field: str) -> float:
 
 @dataclass(frozen=True, eq=False)
 class RobotMessage:
-    """One robot's rows for one time: ``kind`` is ``odom``, ``landmarks`` or ``target``.
+    """One robot's rows for one time: ``kind`` is ``odom``, ``landmarks``, ``target`` or ``sync``.
 
     ``values``: odom (3,) ``dx, dy, dtheta``; target (6,) ``x, y, z, var_x, var_y, var_z``;
     landmarks (k, 5) ``x, y, var_x, var_y, cov_xy`` with ``landmarks_ids`` (k,)."""
 
-    kind: str
+    kind: RobotLeaf
     t: float
     robot: int
     values: np.ndarray
@@ -68,14 +79,14 @@ class RobotMessage:
         v = np.asarray(self.values, dtype=float)
         if self.kind == SYNC:
             pass
-        elif self.kind == "odom":
+        elif self.kind == RobotLeaf.ODOM:
             obj.update(dx=v[0], dy=v[1], dtheta=v[2])
-        elif self.kind == "target":
-            obj.update(zip(("x", "y", "z", "var_x", "var_y", "var_z"), v.tolist()))
+        elif self.kind == RobotLeaf.TARGET:
+            obj.update(zip(("x", "y", "z", "var_x", "var_y", "var_z"), v.tolist(), strict=True))
         else:
             obj["observations"] = [
-                {"landmark": int(i), **dict(zip(("x", "y", "var_x", "var_y", "cov_xy"), row.tolist()))}
-                for i, row in zip(self.landmark_ids, v.reshape(-1, 5))
+                {"landmark": int(i), **dict(zip(("x", "y", "var_x", "var_y", "cov_xy"), row.tolist(), strict=True))}
+                for i, row in zip(self.landmark_ids, v.reshape(-1, 5), strict=True)
             ]
         return {k: float(x) if isinstance(x, np.floating) else x for k, x in obj.items()}
 
@@ -83,14 +94,14 @@ class RobotMessage:
         return _encode(self.to_object())
 
 
-def decode_robot_message(kind: str, payload: bytes, max_bytes: int | None = None) -> RobotMessage:
+def decode_robot_message(kind: RobotLeaf, payload: bytes, max_bytes: int | None = None) -> RobotMessage:
     """Parse and validate an ``odom``, ``landmarks`` or ``target`` message."""
     obj = parse_json_object(payload, max_bytes)
-    if kind == "odom":
+    if kind == RobotLeaf.ODOM:
         check_fields(obj, ("t", "robot", "dx", "dy", "dtheta"), ("seq",))
-    elif kind == "target":
+    elif kind == RobotLeaf.TARGET:
         check_fields(obj, ("t", "robot", "x", "y", "z", "var_x", "var_y", "var_z"), ("seq",))
-    elif kind == "landmarks":
+    elif kind == RobotLeaf.LANDMARKS:
         check_fields(obj, ("t", "robot", "observations"), ("seq",))
     elif kind == SYNC:
         check_fields(obj, ("t", "robot"), ("seq",))
@@ -101,10 +112,10 @@ def decode_robot_message(kind: str, payload: bytes, max_bytes: int | None = None
     seq = None if obj.get("seq") is None else number(obj["seq"], "seq", 0, 2**63 - 1, integer=True)
     if kind == SYNC:
         return RobotMessage(kind, t, robot, np.zeros(0), seq=seq)
-    if kind == "odom":
+    if kind == RobotLeaf.ODOM:
         values = np.array([number(obj[k], k, -MAX_ABS_STATE, MAX_ABS_STATE) for k in ("dx", "dy", "dtheta")])
         return RobotMessage(kind, t, robot, values, seq=seq)
-    if kind == "target":
+    if kind == RobotLeaf.TARGET:
         xyz = [number(obj[k], k, -MAX_ABS_STATE, MAX_ABS_STATE) for k in ("x", "y", "z")]
         var = [_positive(obj[k], k) for k in ("var_x", "var_y", "var_z")]
         return RobotMessage(kind, t, robot, np.array(xyz + var), seq=seq)
@@ -124,8 +135,18 @@ def decode_robot_message(kind: str, payload: bytes, max_bytes: int | None = None
         cxy = number(row["cov_xy"], where + "cov_xy", -MAX_ABS_COV, MAX_ABS_COV)
         if vx * vy - cxy * cxy <= 0.0:
             raise SchemaError("cov_not_psd", f"{where}cov_xy: the 2x2 covariance is not positive definite")
-        values.append([number(row["x"], where + "x", -MAX_ABS_STATE, MAX_ABS_STATE), number(row["y"], where + "y", -MAX_ABS_STATE, MAX_ABS_STATE), vx, vy, cxy])
-    return RobotMessage(kind, t, robot, np.array(values, dtype=float).reshape(-1, 5), np.array(ids, dtype=np.int64), seq)
+        values.append(
+            [
+                number(row["x"], where + "x", -MAX_ABS_STATE, MAX_ABS_STATE),
+                number(row["y"], where + "y", -MAX_ABS_STATE, MAX_ABS_STATE),
+                vx,
+                vy,
+                cxy,
+            ]
+        )
+    return RobotMessage(
+        kind, t, robot, np.array(values, dtype=float).reshape(-1, 5), np.array(ids, dtype=np.int64), seq
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +180,10 @@ class EstimateMessage:
             "t": self.t,
             "robot": self.robot,
             "pose": self.pose.tolist(),
-            "robots": [{"id": int(r), "pose": p.tolist(), "heard": h} for r, p, h in zip(self.robot_ids, self.poses, self.heard or [None] * len(self.robot_ids))],
+            "robots": [
+                {"id": int(r), "pose": p.tolist(), "heard": h}
+                for r, p, h in zip(self.robot_ids, self.poses, self.heard or [None] * len(self.robot_ids), strict=True)
+            ],
             "target": self.target.tolist(),
             "target_cov": self.target_cov.tolist(),
             "updated": bool(self.updated),
@@ -188,7 +212,13 @@ def decode_estimate(payload: bytes) -> EstimateMessage:
     if not isinstance(obj["updated"], bool):
         raise SchemaError("wrong_type", "updated: expected a boolean")
     return EstimateMessage(
-        t, robot, tuple(ids), np.array(poses), array(obj["target"], "target", (3,), MAX_ABS_STATE),
-        array(obj["target_cov"], "target_cov", (3, 3), MAX_ABS_COV), obj["updated"],
-        number(obj["late"], "late", 0, None, integer=True), tuple(heard),
+        t,
+        robot,
+        tuple(ids),
+        np.array(poses),
+        array(obj["target"], "target", (3,), MAX_ABS_STATE),
+        array(obj["target_cov"], "target_cov", (3, 3), MAX_ABS_COV),
+        obj["updated"],
+        number(obj["late"], "late", 0, None, integer=True),
+        tuple(heard),
     )

@@ -18,7 +18,7 @@ it is fused into the next iteration (odometry increments must not be lost) and c
 
 Threads: Zenoh callbacks only decode and buffer (they never raise); one worker thread steps
 the filter and publishes. :meth:`EstimatorService.close` undeclares everything and closes
-the session.
+the session (:class:`server.service_base.ZenohService`).
 """
 
 from __future__ import annotations
@@ -28,24 +28,29 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Literal, get_args
 
 import numpy as np
 
-from server.config import ZenohSettings, open_session, undeclare_all
+from server.config import ZenohSettings
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_robot_message
+from server.keys import DEFAULT_PREFIX, RobotLeaf, is_prefix, is_team_name, robot_base, robot_key
 from server.schema import DEFAULT_MAX_PAYLOAD_BYTES, ENCODING, SchemaError, check_encoding
+from server.service_base import ErrorCounts, ZenohService
 
 log = logging.getLogger("occtrack.server.estimator")
+
+#: The filters an instance can run (``occtrack.pfuclt.runner.PF_METHODS``).
+EstimatorMethod = Literal["pfuclt", "naive"]
 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    prefix: str = "occtrack"
+    prefix: str = DEFAULT_PREFIX
     team: str = "team1"
     robot: int = 1  # id of the robot this instance runs on (in meta.robots)
     particles: int = 250
-    method: str = "pfuclt"  # or "naive" (occtrack.pfuclt.runner.PF_METHODS)
+    method: EstimatorMethod = "pfuclt"
     seed: int = 0
     t0: float = 0.0  # s, time of the priors
     latency_s: float = 0.5  # wall s of silence after which a robot is not waited for
@@ -54,13 +59,12 @@ class EstimatorSettings:
 
     def __post_init__(self) -> None:
         from occtrack.errors import InputError
-        from server.planner_service import PREFIX_PATTERN, TEAM_PATTERN
 
-        if not PREFIX_PATTERN.match(self.prefix):
+        if not is_prefix(self.prefix):
             raise InputError(f"--prefix: {self.prefix!r} must be key chunks separated by '/'")
-        if not TEAM_PATTERN.match(self.team):
+        if not is_team_name(self.team):
             raise InputError(f"--team: {self.team!r} must be letters, digits, '_', '.', '-'")
-        if self.method not in ("pfuclt", "naive"):
+        if self.method not in get_args(EstimatorMethod):
             raise InputError(f"--method: {self.method!r} is not pfuclt or naive")
         if not self.latency_s > 0:
             raise InputError(f"--latency: must be > 0 s, got {self.latency_s}")
@@ -69,15 +73,13 @@ class EstimatorSettings:
 
 
 @dataclass
-class EstimatorStats:
+class EstimatorStats(ErrorCounts):
+    """Counters, read by tests and printed at shutdown (``errors``: by code)."""
+
     messages: int = 0
     iterations: int = 0
     late: int = 0
     last_late: tuple | None = None  # (kind, robot, t, newest processed t) of the newest late message
-    errors: dict[str, int] = field(default_factory=dict)
-
-    def count_error(self, code: str) -> None:
-        self.errors[code] = self.errors.get(code, 0) + 1
 
 
 def load_team(meta_path: Path, map_path: Path):
@@ -86,24 +88,32 @@ def load_team(meta_path: Path, map_path: Path):
 
     meta = read_meta(Path(meta_path))
     table = read_table(Path(map_path), "landmarks.csv")
-    landmarks = {int(i): (float(x), float(y)) for i, x, y in zip(table["id"], table["x"], table["y"])}
+    landmarks = {int(i): (float(x), float(y)) for i, x, y in zip(table["id"], table["x"], table["y"], strict=True)}
     return meta, landmarks
 
 
-class EstimatorService:
+class EstimatorService(ZenohService):
     """Robot ``settings.robot``'s PF-UCLT instance behind Zenoh. Use as a context manager."""
 
-    def __init__(self, zenoh_settings: ZenohSettings, settings: EstimatorSettings, meta, landmarks: dict[int, tuple[float, float]]) -> None:
+    worker_name = "occtrack-estimator-worker"
+    worker_log = log
+
+    def __init__(
+        self,
+        zenoh_settings: ZenohSettings,
+        settings: EstimatorSettings,
+        meta,
+        landmarks: dict[int, tuple[float, float]],
+    ) -> None:
         from occtrack.errors import InputError
 
         if settings.robot not in meta.robots:
             raise InputError(f"--robot: {settings.robot} is not in the team {list(meta.robots)} of meta.json")
-        self.zenoh_settings = zenoh_settings
+        super().__init__(zenoh_settings, EstimatorStats())
         self.settings = settings
         self.meta, self.landmarks = meta, landmarks
         self.robot_ids = tuple(meta.robots)
         self._index = {r: i for i, r in enumerate(self.robot_ids)}
-        self.stats = EstimatorStats()
         self.filter = self._make_filter()
         self._lock = threading.Condition()
         self._pending: dict[float, list] = {}  # t -> [(index, kind, message)]
@@ -113,91 +123,63 @@ class EstimatorService:
         self._early: dict[int, dict[int, float]] = {r: {} for r in self.robot_ids}  # seq -> t, ahead of a gap
         self._first_arrival: float | None = None
         self._last_t = -np.inf  # newest processed iteration
-        self._stopping = threading.Event()
-        self._session = None
-        self._entities: list[Any] = []
         self._publisher = None
-        self._worker: threading.Thread | None = None
-        self._closed = False
 
     def _make_filter(self):
         from occtrack.pfuclt.filter import PFUCLT
         from occtrack.pfuclt.runner import make_settings
 
         s = self.settings
-        return PFUCLT(self.meta, self.landmarks, make_settings(s.method, s.particles, **s.filter_options), np.random.default_rng(s.seed), t0=s.t0)
+        return PFUCLT(
+            self.meta,
+            self.landmarks,
+            make_settings(s.method, s.particles, **s.filter_options),
+            np.random.default_rng(s.seed),
+            t0=s.t0,
+        )
 
     @property
     def base(self) -> str:
-        return f"{self.settings.prefix}/{self.settings.team}/robot"
+        """``<prefix>/<team>/robot``."""
+        return robot_base(self.settings.prefix, self.settings.team)
 
-    def start(self) -> "EstimatorService":
-        self._session = open_session(self.zenoh_settings)
-        try:
-            for leaf in (*LEAVES, SYNC):
-                self._entities.append(self._session.declare_subscriber(f"{self.base}/*/{leaf}", self._callback(leaf)))
-            self._publisher = self._session.declare_publisher(f"{self.base}/{self.settings.robot}/estimate", encoding=ENCODING)
-            self._entities.append(self._publisher)
-            self._entities.append(self._session.liveliness().declare_token(f"{self.base}/{self.settings.robot}/alive/estimator"))
-            self._worker = threading.Thread(target=self._run, name="occtrack-estimator-worker", daemon=True)
-            self._worker.start()
-        except BaseException:
-            self.close()
-            raise
-        return self
+    def _key(self, robot: int | str, leaf: RobotLeaf) -> str:
+        return robot_key(self.settings.prefix, self.settings.team, robot, leaf)
 
-    @property
-    def session(self):
-        return self._session
+    def _declare(self) -> None:
+        for leaf in (*LEAVES, SYNC):
+            self._keep(self._session.declare_subscriber(self._key("*", leaf), self._callback(leaf)))
+        self._publisher = self._keep(
+            self._session.declare_publisher(self._key(self.settings.robot, RobotLeaf.ESTIMATE), encoding=ENCODING)
+        )
+        self._keep(self._session.liveliness().declare_token(self._key(self.settings.robot, RobotLeaf.ALIVE)))
 
-    def close(self, join_timeout_s: float = 10.0) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self._stopping.set()
-        undeclare_all(self._entities)
+    def _wake(self) -> None:
         with self._lock:
             self._lock.notify_all()
-        if self._worker is not None and self._worker is not threading.current_thread():
-            self._worker.join(join_timeout_s)
-        if self._session is not None:
-            try:
-                self._session.close()
-            except Exception:
-                pass
-
-    def __enter__(self) -> "EstimatorService":
-        return self.start()
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ callbacks
 
-    def _callback(self, leaf: str):
+    def _callback(self, leaf: RobotLeaf):
         def on_sample(sample) -> None:
             try:
                 self._on_sample(leaf, sample)
             except SchemaError as exc:
-                self.stats.count_error(exc.code)
-                try:
-                    self._session.put(f"{self.base}/{self.settings.robot}/error", exc.payload(), encoding=ENCODING)
-                except Exception:
-                    pass
+                self._publish_error(self._key(self.settings.robot, RobotLeaf.ERROR), exc)
             except Exception:
                 log.exception("estimator callback failed")
 
         return on_sample
 
-    def _on_sample(self, leaf: str, sample) -> None:
+    def _on_sample(self, leaf: RobotLeaf, sample) -> None:
         key = str(sample.key_expr)
         check_encoding(sample.encoding)
         message = decode_robot_message(leaf, sample.payload.to_bytes(), self.settings.max_payload_bytes)
-        if key != f"{self.base}/{message.robot}/{leaf}":
+        if key != self._key(message.robot, leaf):
             raise SchemaError("bad_key", f"robot: {message.robot} does not match the key {key[:120]!r}")
         if message.robot not in self._index:
             raise SchemaError("out_of_range", f"robot: {message.robot} is not in the team {list(self.robot_ids)}")
-        if leaf == "landmarks":
+        if leaf == RobotLeaf.LANDMARKS:
             unknown = [int(i) for i in message.landmark_ids if int(i) not in self.landmarks]
             if unknown:
                 raise SchemaError("out_of_range", f"observations: landmark {unknown[0]} is not in the map")
@@ -258,46 +240,57 @@ class EstimatorService:
                 return None
             rows = self._pending.pop(t)
             self._last_t = t
-            heard = tuple(None if not np.isfinite(self._watermark[r]) else float(self._watermark[r]) for r in self.robot_ids)
+            heard = tuple(
+                None if not np.isfinite(self._watermark[r]) else float(self._watermark[r]) for r in self.robot_ids
+            )
             return t, rows, heard, self.stats.late
 
-    def _run(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                step = self._next_step(0.1)
-                if step is not None:
-                    self._iterate(*step)
-            except Exception:
-                log.exception("estimator iteration failed")
+    def _work(self, timeout_s: float) -> None:
+        step = self._next_step(timeout_s)
+        if step is not None:
+            self._iterate(*step)
 
     def _iterate(self, t: float, rows: list, heard: tuple, late: int) -> None:
         from occtrack.pfuclt.filter import StepInput
 
         rows = sorted(rows, key=lambda row: row[0])  # team order, arrival order within a robot
-        odometry = [(n, m.values) for n, kind, m in rows if kind == "odom"]
-        lm = [(n, m) for n, kind, m in rows if kind == "landmarks" and len(m.landmark_ids)]
-        tg = [(n, m) for n, kind, m in rows if kind == "target"]
+        odometry = [(n, m.values) for n, kind, m in rows if kind == RobotLeaf.ODOM]
+        lm = [(n, m) for n, kind, m in rows if kind == RobotLeaf.LANDMARKS and len(m.landmark_ids)]
+        tg = [(n, m) for n, kind, m in rows if kind == RobotLeaf.TARGET]
         inp = StepInput(
             t=float(t),
             odometry=odometry,
-            lm_robot=np.concatenate([np.full(len(m.landmark_ids), n, dtype=np.int64) for n, m in lm]) if lm else np.zeros(0, dtype=np.int64),
-            lm_id=np.concatenate([m.landmark_ids for _, m in lm]) if lm else np.zeros(0, dtype=np.int64),
-            lm_z=np.concatenate([m.values[:, :2] for _, m in lm]) if lm else np.zeros((0, 2)),
-            lm_cov=np.concatenate([m.values[:, 2:] for _, m in lm]) if lm else np.zeros((0, 3)),
-            tg_robot=np.array([n for n, _ in tg], dtype=np.int64),
-            tg_z=np.array([m.values[:3] for _, m in tg]).reshape(-1, 3),
-            tg_var=np.array([m.values[3:] for _, m in tg]).reshape(-1, 3),
+            landmark_observer=np.concatenate([np.full(len(m.landmark_ids), n, dtype=np.int64) for n, m in lm])
+            if lm
+            else np.zeros(0, dtype=np.int64),
+            landmark_id=np.concatenate([m.landmark_ids for _, m in lm]) if lm else np.zeros(0, dtype=np.int64),
+            landmark_z=np.concatenate([m.values[:, :2] for _, m in lm]) if lm else np.zeros((0, 2)),
+            landmark_cov=np.concatenate([m.values[:, 2:] for _, m in lm]) if lm else np.zeros((0, 3)),
+            object_observer=np.array([n for n, _ in tg], dtype=np.int64),
+            object_z=np.array([m.values[:3] for _, m in tg]).reshape(-1, 3),
+            object_var=np.array([m.values[3:] for _, m in tg]).reshape(-1, 3),
         )
         result = self.filter.step(inp)
-        obj = np.asarray(self.filter.obj, dtype=float)
+        obj = np.asarray(self.filter.object_particles, dtype=float)
         cov = np.cov(obj.T) if len(obj) > 1 else np.zeros((3, 3))
-        estimate = EstimateMessage(float(t), self.settings.robot, self.robot_ids, np.asarray(result.robots, dtype=float),
-                                   np.asarray(result.target, dtype=float), 0.5 * (cov + cov.T), bool(result.updated), late, heard)
+        estimate = EstimateMessage(
+            float(t),
+            self.settings.robot,
+            self.robot_ids,
+            np.asarray(result.robots, dtype=float),
+            np.asarray(result.object_position, dtype=float),
+            0.5 * (cov + cov.T),
+            bool(result.updated),
+            late,
+            heard,
+        )
         self.stats.iterations += 1
         self._publisher.put(estimate.encode())
 
 
-def serve(zenoh_settings: ZenohSettings, settings: EstimatorSettings, meta, landmarks, stop: threading.Event, on_ready=None) -> EstimatorStats:
+def serve(
+    zenoh_settings: ZenohSettings, settings: EstimatorSettings, meta, landmarks, stop: threading.Event, on_ready=None
+) -> EstimatorStats:
     with EstimatorService(zenoh_settings, settings, meta, landmarks) as service:
         if on_ready is not None:
             on_ready(service)

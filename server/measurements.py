@@ -5,7 +5,8 @@ A client without an estimator of its own puts :class:`MeasurementMessage` object
 fused), :class:`TeamEstimator` does what the simulator does in one step
 (``occtrack/sim/run.py``): predict with the applied controls ``u`` (if given), then fuse the
 measurements one by one with ``update(model, mean, cov, measurement, 1.0, z)`` in the order
-of the message. The result is the team's belief, published on ``<prefix>/<team>/estimate``
+of the message, then keep the target's estimate inside the scenario's ``tracking.workspace``
+(``occtrack.tracking.bound_to_workspace``). The result is the team's belief, published on ``<prefix>/<team>/estimate``
 with the belief schema (:class:`~server.schema.PlanRequest` fields ``t``, ``quads``,
 ``target``, ``cov``) and planned on.
 
@@ -32,13 +33,13 @@ from server.schema import (
     PlanRequest,
     SchemaError,
     _json_type,
-    planning_options,
     array,
     build_scenario,
     check_covariance,
     check_fields,
     number,
     parse_json_object,
+    planning_options,
 )
 
 MAX_MEASUREMENTS = 4096  # per message
@@ -78,7 +79,7 @@ class MeasurementMessage:
     OPTIONAL = ("u", "init", "horizon", "deadline_ms", "method", "scenario")
 
     @classmethod
-    def from_object(cls, obj: Mapping[str, Any], methods=None) -> "MeasurementMessage":
+    def from_object(cls, obj: Mapping[str, Any], methods=None) -> MeasurementMessage:
         check_fields(obj, cls.REQUIRED, cls.OPTIONAL)
         t = number(obj["t"], "t", -MAX_ABS_STATE, MAX_ABS_STATE)
         init = None
@@ -99,7 +100,9 @@ class MeasurementMessage:
         if not isinstance(raw_list, list):
             raise SchemaError("wrong_type", f"measurements: expected an array, got {_json_type(raw_list)}")
         if len(raw_list) > MAX_MEASUREMENTS:
-            raise SchemaError("wrong_dimension", f"measurements: at most {MAX_MEASUREMENTS} per message, got {len(raw_list)}")
+            raise SchemaError(
+                "wrong_dimension", f"measurements: at most {MAX_MEASUREMENTS} per message, got {len(raw_list)}"
+            )
         observations = []
         for i, item in enumerate(raw_list):
             where = f"measurements[{i}]."
@@ -108,9 +111,11 @@ class MeasurementMessage:
             check_fields(item, ("camera", "body", "z"), (), where=where)
             camera, body = item["camera"], item["body"]
             if not isinstance(camera, str) or not (camera == "global" or _BODY.match(camera)):
-                raise SchemaError("out_of_range", f"{where}camera: expected \"global\" or \"q<i>\", got {str(camera)[:32]!r}")
+                raise SchemaError(
+                    "out_of_range", f'{where}camera: expected "global" or "q<i>", got {str(camera)[:32]!r}'
+                )
             if not isinstance(body, str) or not (body == "target" or _BODY.match(body)):
-                raise SchemaError("out_of_range", f"{where}body: expected \"target\" or \"q<j>\", got {str(body)[:32]!r}")
+                raise SchemaError("out_of_range", f'{where}body: expected "target" or "q<j>", got {str(body)[:32]!r}')
             if camera == body:
                 raise SchemaError("out_of_range", f"{where}body: a camera does not measure itself ({camera})")
             observations.append(Observation(camera, body, array(item["z"], f"{where}z", (3,), MAX_ABS_STATE)))
@@ -118,11 +123,19 @@ class MeasurementMessage:
         return cls(t, u, tuple(observations), init, horizon, deadline, method, scenario)
 
     def to_object(self) -> dict[str, Any]:
-        obj: dict[str, Any] = {"version": 1, "t": self.t, "measurements": [{"camera": m.camera, "body": m.body, "z": m.z.tolist()} for m in self.measurements]}
+        obj: dict[str, Any] = {
+            "version": 1,
+            "t": self.t,
+            "measurements": [{"camera": m.camera, "body": m.body, "z": m.z.tolist()} for m in self.measurements],
+        }
         if self.u is not None:
             obj["u"] = np.asarray(self.u).tolist()
         if self.init is not None:
-            obj["init"] = {"quads": self.init.quads.tolist(), "target": self.init.target.tolist(), "cov": self.init.cov.tolist()}
+            obj["init"] = {
+                "quads": self.init.quads.tolist(),
+                "target": self.init.target.tolist(),
+                "cov": self.init.cov.tolist(),
+            }
         for name in ("horizon", "deadline_ms", "method", "scenario"):
             if getattr(self, name) is not None:
                 obj[name] = getattr(self, name)
@@ -136,7 +149,9 @@ def decode_measurements(payload: bytes, max_bytes: int | None = None, methods=No
     return MeasurementMessage.from_object(parse_json_object(payload, max_bytes), methods)
 
 
-def measurement_message(t: float, labels_and_z, u=None, init: tuple[Any, Any] | None = None, **options: Any) -> MeasurementMessage:
+def measurement_message(
+    t: float, labels_and_z, u=None, init: tuple[Any, Any] | None = None, **options: Any
+) -> MeasurementMessage:
     """A message from ``[("global->q0", z), ...]`` pairs; ``init`` is a ``(mean, cov)`` pair."""
     obj: dict[str, Any] = {"version": 1, "t": t, "measurements": []}
     for label, z in labels_and_z:
@@ -147,7 +162,11 @@ def measurement_message(t: float, labels_and_z, u=None, init: tuple[Any, Any] | 
     if init is not None:
         mean, cov = np.asarray(init[0], dtype=float), np.asarray(init[1], dtype=float)
         n = (mean.size - 4) // 3
-        obj["init"] = {"quads": mean[: 3 * n].reshape(n, 3).tolist(), "target": mean[3 * n :].tolist(), "cov": cov.tolist()}
+        obj["init"] = {
+            "quads": mean[: 3 * n].reshape(n, 3).tolist(),
+            "target": mean[3 * n :].tolist(),
+            "cov": cov.tolist(),
+        }
     obj.update({k: v for k, v in options.items() if v is not None})
     return MeasurementMessage.from_object(obj)
 
@@ -178,10 +197,24 @@ class TeamEstimator:
         in which case the state is unchanged)."""
         from occtrack.belief import predict, update
         from occtrack.models import TeamModel
+        from occtrack.tracking import Workspace, bound_to_workspace
 
-        n = message.init.n_quads if message.init is not None else (self.model.layout.n_quads if self.model is not None and message.scenario is None else None)
+        n = (
+            message.init.n_quads
+            if message.init is not None
+            else (self.model.layout.n_quads if self.model is not None and message.scenario is None else None)
+        )
         scenario = build_scenario(message.scenario, n, message.horizon)
-        key = json.dumps([scenario.n_quads, scenario.dt, repr(scenario.camera), repr(scenario.quadrotors), repr(scenario.target), repr(scenario.global_camera)])
+        key = json.dumps(
+            [
+                scenario.n_quads,
+                scenario.dt,
+                repr(scenario.camera),
+                repr(scenario.quadrotors),
+                repr(scenario.target),
+                repr(scenario.global_camera),
+            ]
+        )
         model = self.model if key == self.model_key else TeamModel.from_scenario(scenario)
         if message.init is not None:
             mean, cov = message.init.mean, np.array(message.init.cov)
@@ -189,21 +222,33 @@ class TeamEstimator:
             mean, cov = default_belief(scenario, model)
         else:
             if self.t is not None and message.t <= self.t:
-                raise SchemaError("out_of_order", f"t: {float(message.t)!r} is not after the last fused message's t = {float(self.t)!r}")
+                raise SchemaError(
+                    "out_of_order",
+                    f"t: {float(message.t)!r} is not after the last fused message's t = {float(self.t)!r}",
+                )
             mean, cov = self.mean, self.cov
         n = model.layout.n_quads
         by_label = {m.label: m for m in model.measurements}
         for i, obs in enumerate(message.measurements):
             if obs.label not in by_label:
-                raise SchemaError("out_of_range", f"measurements[{i}]: {obs.label} names a quadrotor outside q0..q{n - 1}")
+                raise SchemaError(
+                    "out_of_range", f"measurements[{i}]: {obs.label} names a quadrotor outside q0..q{n - 1}"
+                )
         if message.u is not None:
             if message.u.shape != (n, 3):
                 raise SchemaError("wrong_dimension", f"u: expected {n} rows of [vx, vy, vz], got {message.u.shape[0]}")
             mean, cov = predict(model, mean, cov, np.asarray(message.u, dtype=float).reshape(-1))
         for obs in message.measurements:
             mean, cov = update(model, mean, cov, by_label[obs.label], 1.0, np.asarray(obs.z, dtype=float))
+        if np.all(np.isfinite(mean)) and np.all(np.isfinite(cov)):
+            mean, cov = bound_to_workspace(
+                mean, cov, model.layout.target, Workspace.from_bounds(scenario.tracking.workspace)
+            )
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))) or np.max(np.abs(cov)) > MAX_ABS_COV:
-            raise SchemaError("not_finite", "measurements: fusing them made the belief non-finite (check z and u); the belief is unchanged")
+            raise SchemaError(
+                "not_finite",
+                "measurements: fusing them made the belief non-finite (check z and u); the belief is unchanged",
+            )
         self.model, self.scenario, self.model_key = model, scenario, key
         self.mean, self.cov, self.t = mean, cov, message.t
         self.fused += 1
@@ -215,4 +260,12 @@ class TeamEstimator:
         return PlanRequest(self.t, quads, self.mean[3 * n :].copy(), self.cov.copy())
 
 
-__all__ = ["MeasurementMessage", "Observation", "TeamEstimator", "decode_measurements", "default_belief", "measurement_message", "check_covariance"]
+__all__ = [
+    "MeasurementMessage",
+    "Observation",
+    "TeamEstimator",
+    "decode_measurements",
+    "default_belief",
+    "measurement_message",
+    "check_covariance",
+]

@@ -1,4 +1,4 @@
-"""A :class:`solvers.base.Planner` that plans through a running planning service.
+"""A :class:`occtrack.sim.planner.Planner` that plans through a running planning service.
 
 ``occtrack simulate SCENARIO --via-zenoh ENDPOINT`` runs the simulator with this object in
 place of the in-process planner, so the closed loop goes over the network:
@@ -28,8 +28,7 @@ import numpy as np
 
 from server.client import PlannerClient, ServiceError
 from server.config import ZenohSettings
-from solvers.base import Plan, PlanStats
-
+from solvers.base import Plan, PlanStats, PlanStatus
 
 #: Seconds to wait for the service when a RemotePlanner opens (``connect_timeout=None``).
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
@@ -81,12 +80,18 @@ class RemotePlanner:
         reply = self.client.plan(request, timeout=self.timeout)
         self._reset_pending = False
         self.calls += 1
-        return Plan(np.array(reply.plan, dtype=float), PlanStats(reply.status, iterations=reply.iterations, solve_ms=reply.solve_ms))
+        try:
+            status = PlanStatus.parse(reply.status)
+        except ValueError as exc:
+            raise ServiceError("internal", f"the service's reply breaks the protocol: {exc}") from None
+        return Plan(
+            np.array(reply.plan, dtype=float), PlanStats(status, iterations=reply.iterations, solve_ms=reply.solve_ms)
+        )
 
     def close(self) -> None:
         self.client.close()
 
-    def __enter__(self) -> "RemotePlanner":
+    def __enter__(self) -> RemotePlanner:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -14,8 +14,6 @@ velocities in m/s, times in seconds, the covariance in SI units over the joint s
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -23,198 +21,32 @@ from typing import Any
 import numpy as np
 
 from occtrack.errors import InputError
-
-#: The protocol version this module speaks; messages with another ``version`` are refused.
-SCHEMA_VERSION = 1
-#: Zenoh encoding of every payload.
-ENCODING = "application/json"
-#: Encodings accepted on input (``zenoh/bytes`` is what a client sends when it sets none).
-ACCEPTED_ENCODINGS = ("application/json", "text/json", "zenoh/bytes", "")
-#: Default limit of a request payload (bytes); services make it configurable.
-DEFAULT_MAX_PAYLOAD_BYTES = 1 << 20
-#: Largest team the planner accepts (the scenario's ``quadrotors.count`` maximum).
-MAX_QUADS = 64
-#: Largest planning horizon (the scenario's ``planner.horizon`` maximum), steps.
-MAX_HORIZON = 100
-#: Largest ``deadline_ms`` accepted, ms.
-MAX_DEADLINE_MS = 60_000.0
-#: Largest magnitude of a position (m), velocity (m/s) or time (s).
-MAX_ABS_STATE = 1e6
-#: Largest magnitude of a covariance entry (SI units squared).
-MAX_ABS_COV = 1e12
-#: Relative tolerance of the symmetry and positive-semidefiniteness checks of ``cov``.
-COV_TOLERANCE = 1e-9
-
-ERROR_CODES: dict[str, str] = {
-    "not_json": "the payload is not UTF-8 JSON (or repeats a key, or nests too deep)",
-    "bad_encoding": "the payload's Zenoh encoding is neither application/json nor unset",
-    "too_large": "the payload is over the service's size limit",
-    "bad_version": "the version field is missing, not 1, or not an integer",
-    "missing_field": "a required field is absent",
-    "unknown_field": "a field the schema does not define",
-    "wrong_type": "a field has the wrong JSON type",
-    "not_finite": "a number is NaN or infinite (or overflows a double)",
-    "out_of_range": "a number is outside its allowed range",
-    "wrong_dimension": "an array has the wrong length or shape",
-    "cov_not_symmetric": "cov differs from its transpose beyond the tolerance",
-    "cov_not_psd": "cov has a negative eigenvalue beyond the tolerance",
-    "unknown_method": "method names no registered planner",
-    "bad_scenario": "the scenario object fails scenario validation",
-    "bad_key": "the key expression does not name one team (wildcards, bad characters)",
-    "busy": "the service queue is full, or it serves its maximum number of teams",
-    "deadline_exceeded": "deadline_ms ran out before planning started (queued, or building the team's planner)",
-    "out_of_order": "a measurement or observation message is older than what the service already fused",
-    "planner_failed": "the planner raised or returned non-finite controls",
-    "shutting_down": "the service stopped before answering",
-    "internal": "a bug in the service; the message says what happened",
-}
-
-
-class SchemaError(InputError):
-    """A message that breaks the protocol: ``code`` (see :data:`ERROR_CODES`) and a message."""
-
-    def __init__(self, code: str, message: str) -> None:
-        if code not in ERROR_CODES:  # a bug in occtrack, not input
-            raise ValueError(f"unknown error code {code!r}")
-        super().__init__(message)
-        self.code = code
-        self.message = message
-
-    def payload(self) -> bytes:
-        return ErrorReply(self.code, self.message).encode()
-
-
-# --------------------------------------------------------------------------- parsing helpers
-
-
-def _reject_constant(name: str) -> Any:
-    raise SchemaError("not_finite", f"payload: {name} is not a finite number (JSON has no NaN or infinity)")
-
-
-def _unique_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    result: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in result:
-            raise SchemaError("not_json", f"{key}: the key appears twice in one object")
-        result[key] = value
-    return result
-
-
-def parse_json_object(payload: bytes | bytearray | memoryview | str, max_bytes: int | None = None) -> dict[str, Any]:
-    """The JSON object in ``payload``, with ``version`` checked; NaN, infinity and repeated keys refused."""
-    if isinstance(payload, str):
-        payload = payload.encode("utf-8", errors="surrogatepass")
-    data = bytes(payload)
-    if max_bytes is not None and len(data) > max_bytes:
-        raise SchemaError("too_large", f"payload: {len(data)} bytes is over the limit of {max_bytes} bytes")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise SchemaError("not_json", f"payload: not UTF-8 ({exc.reason} at byte {exc.start})") from None
-    try:
-        value = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_object)
-    except SchemaError:
-        raise
-    except RecursionError:
-        raise SchemaError("not_json", "payload: nested too deeply") from None
-    except json.JSONDecodeError as exc:
-        raise SchemaError("not_json", f"payload: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-    except ValueError as exc:  # e.g. an integer literal with more than 4300 digits
-        raise SchemaError("not_json", f"payload: not JSON ({exc})") from None
-    if not isinstance(value, dict):
-        raise SchemaError("wrong_type", f"payload: expected a JSON object, got {_json_type(value)}")
-    if "version" not in value:
-        raise SchemaError("bad_version", f"version: required field is missing (this is version {SCHEMA_VERSION})")
-    version = value["version"]
-    if isinstance(version, bool) or not isinstance(version, int) or version != SCHEMA_VERSION:
-        raise SchemaError("bad_version", f"version: unsupported version {version!r}, this service speaks {SCHEMA_VERSION}")
-    return value
-
-
-def _json_type(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, (int, float)):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, dict):
-        return "an object"
-    return type(value).__name__
-
-
-def check_fields(obj: Mapping[str, Any], required: Iterable[str], optional: Iterable[str], where: str = "") -> None:
-    """Refuse missing required fields and fields outside ``required`` and ``optional``."""
-    required = tuple(required)
-    allowed = set(required) | set(optional) | {"version"}
-    for name in required:
-        if name not in obj:
-            raise SchemaError("missing_field", f"{where}{name}: required field is missing")
-    for name in obj:
-        if name not in allowed:
-            raise SchemaError("unknown_field", f"{where}{name}: unknown field (allowed: {', '.join(sorted(allowed))})")
-
-
-def number(value: Any, field: str, lo: float | None = None, hi: float | None = None, integer: bool = False) -> float:
-    """A finite JSON number (not a boolean) inside ``[lo, hi]``; an ``int`` when ``integer``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SchemaError("wrong_type", f"{field}: expected a number, got {_json_type(value)}")
-    if integer:
-        if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
-            raise SchemaError("wrong_type", f"{field}: expected an integer, got {value!r}")
-        value = int(value)
-    else:
-        try:
-            value = float(value)
-        except OverflowError:
-            raise SchemaError("not_finite", f"{field}: {str(value)[:20]}... overflows a double") from None
-        if not math.isfinite(value):
-            raise SchemaError("not_finite", f"{field}: must be finite, got {value!r}")
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise SchemaError("out_of_range", f"{field}: must be in [{lo}, {hi}], got {value!r}")
-    return value
-
-
-def array(value: Any, field: str, shape: tuple[int | None, ...], bound: float) -> np.ndarray:
-    """A nested JSON array of finite numbers with ``shape`` (``None``: any length >= 1)."""
-
-    def walk(item: Any, depth: int, path: str) -> Any:
-        if depth == len(shape):
-            return number(item, path, -bound, bound)
-        if not isinstance(item, list):
-            raise SchemaError("wrong_type", f"{path}: expected an array, got {_json_type(item)}")
-        want = shape[depth]
-        if (want is None and not item) or (want is not None and len(item) != want):
-            expected = "at least 1" if want is None else str(want)
-            raise SchemaError("wrong_dimension", f"{path}: expected {expected} items, got {len(item)}")
-        return [walk(x, depth + 1, f"{path}[{i}]") for i, x in enumerate(item)]
-
-    result = np.array(walk(value, 0, field), dtype=float)
-    result.flags.writeable = False
-    return result
-
-
-def check_covariance(cov: np.ndarray, field: str = "cov") -> None:
-    """Refuse a covariance that is not symmetric positive semidefinite (relative tolerance)."""
-    scale = max(1.0, float(np.max(np.abs(cov))))
-    asym = float(np.max(np.abs(cov - cov.T)))
-    if asym > COV_TOLERANCE * scale:
-        i, j = np.unravel_index(int(np.argmax(np.abs(cov - cov.T))), cov.shape)
-        raise SchemaError("cov_not_symmetric", f"{field}: not symmetric, {field}[{i}][{j}] = {float(cov[i, j])!r} but {field}[{j}][{i}] = {float(cov[j, i])!r}")
-    smallest = float(np.linalg.eigvalsh(0.5 * (cov + cov.T))[0])
-    if smallest < -COV_TOLERANCE * scale * cov.shape[0]:
-        raise SchemaError("cov_not_psd", f"{field}: not positive semidefinite, smallest eigenvalue {smallest:.6g}")
-
-
-def _encode(obj: Mapping[str, Any]) -> bytes:
-    return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode("utf-8")
-
-
-# --------------------------------------------------------------------------------- messages
+from server.errors import ERROR_CODES as ERROR_CODES  # the aliases re-export server.errors for importers
+from server.errors import ErrorCode as ErrorCode
+from server.errors import ErrorReply as ErrorReply
+from server.errors import SchemaError as SchemaError
+from server.errors import decode_error_reply as decode_error_reply
+from server.json_fields import (  # noqa: F401  (re-exported: the messages' vocabulary)
+    ACCEPTED_ENCODINGS,
+    COV_TOLERANCE,
+    DEFAULT_MAX_PAYLOAD_BYTES,
+    ENCODING,
+    MAX_ABS_COV,
+    MAX_ABS_STATE,
+    MAX_DEADLINE_MS,
+    MAX_HORIZON,
+    MAX_QUADS,
+    SCHEMA_VERSION,
+    _encode,
+    _json_type,
+    _reject_constant,
+    _unique_object,
+    array,
+    check_covariance,
+    check_fields,
+    number,
+    parse_json_object,
+)
 
 
 def planning_options(obj: dict, methods) -> tuple:
@@ -227,13 +59,17 @@ def planning_options(obj: dict, methods) -> tuple:
     if deadline is not None:
         deadline = number(deadline, "deadline_ms", 0.0, MAX_DEADLINE_MS)
         if deadline <= 0.0:
-            raise SchemaError("out_of_range", f"deadline_ms: must be > 0 ms (leave it out for no deadline), got {deadline!r}")
+            raise SchemaError(
+                "out_of_range", f"deadline_ms: must be > 0 ms (leave it out for no deadline), got {deadline!r}"
+            )
     method = obj.get("method")
     if method is not None:
         if not isinstance(method, str):
             raise SchemaError("wrong_type", f"method: expected a string, got {_json_type(method)}")
         if methods is not None and method not in set(methods):
-            raise SchemaError("unknown_method", f"method: unknown planner {method[:64]!r} (known: {', '.join(sorted(methods))})")
+            raise SchemaError(
+                "unknown_method", f"method: unknown planner {method[:64]!r} (known: {', '.join(sorted(methods))})"
+            )
     scenario = obj.get("scenario")
     if scenario is not None and not isinstance(scenario, dict):
         raise SchemaError("wrong_type", f"scenario: expected an object, got {_json_type(scenario)}")
@@ -274,16 +110,22 @@ class PlanRequest:
         return np.concatenate([self.quads.reshape(-1), self.target])
 
     @classmethod
-    def from_belief(cls, mean: Any, cov: Any, t: float, **options: Any) -> "PlanRequest":
+    def from_belief(cls, mean: Any, cov: Any, t: float, **options: Any) -> PlanRequest:
         """A request from a joint mean (3n+4) and covariance, validated like a decoded one."""
         mean = np.asarray(mean, dtype=float).reshape(-1)
         n = (mean.size - 4) // 3
-        obj = {"version": SCHEMA_VERSION, "t": t, "quads": mean[: 3 * n].reshape(n, 3).tolist(), "target": mean[3 * n :].tolist(), "cov": np.asarray(cov, dtype=float).tolist()}
+        obj = {
+            "version": SCHEMA_VERSION,
+            "t": t,
+            "quads": mean[: 3 * n].reshape(n, 3).tolist(),
+            "target": mean[3 * n :].tolist(),
+            "cov": np.asarray(cov, dtype=float).tolist(),
+        }
         obj.update({k: v for k, v in options.items() if v is not None})
         return cls.from_object(obj)
 
     @classmethod
-    def from_object(cls, obj: Mapping[str, Any], methods: Iterable[str] | None = None) -> "PlanRequest":
+    def from_object(cls, obj: Mapping[str, Any], methods: Iterable[str] | None = None) -> PlanRequest:
         """Validate a parsed JSON object; ``methods``, if given, are the acceptable planner names."""
         check_fields(obj, cls.REQUIRED, cls.OPTIONAL)
         t = number(obj["t"], "t", -MAX_ABS_STATE, MAX_ABS_STATE)
@@ -296,7 +138,9 @@ class PlanRequest:
         target = array(obj["target"], "target", (4,), MAX_ABS_STATE)
         dim = 3 * n + 4
         if isinstance(obj["cov"], list) and obj["cov"] and len(obj["cov"]) != dim:
-            raise SchemaError("wrong_dimension", f"cov: expected {dim} rows (3 x {n} quadrotors + 4), got {len(obj['cov'])}")
+            raise SchemaError(
+                "wrong_dimension", f"cov: expected {dim} rows (3 x {n} quadrotors + 4), got {len(obj['cov'])}"
+            )
         cov = array(obj["cov"], "cov", (dim, dim), MAX_ABS_COV)
         check_covariance(cov)
         horizon, deadline, method, scenario = planning_options(obj, methods)
@@ -307,7 +151,10 @@ class PlanRequest:
         if seed is not None:
             seed = number(seed, "seed", 0, 2**63 - 1, integer=True)
             if reset is not True:
-                raise SchemaError("missing_field", "seed: given without \"reset\": true; a seed only seeds the fresh planner a reset builds")
+                raise SchemaError(
+                    "missing_field",
+                    'seed: given without "reset": true; a seed only seeds the fresh planner a reset builds',
+                )
         request = cls(t, quads, target, cov, horizon, deadline, method, scenario, reset, seed)
         if scenario is not None:
             request.build_scenario()  # validates now, so a bad scenario is a request error
@@ -319,7 +166,13 @@ class PlanRequest:
         return build_scenario(self.scenario, self.n_quads, self.horizon)
 
     def to_object(self) -> dict[str, Any]:
-        obj: dict[str, Any] = {"version": SCHEMA_VERSION, "t": self.t, "quads": self.quads.tolist(), "target": self.target.tolist(), "cov": self.cov.tolist()}
+        obj: dict[str, Any] = {
+            "version": SCHEMA_VERSION,
+            "t": self.t,
+            "quads": self.quads.tolist(),
+            "target": self.target.tolist(),
+            "cov": self.cov.tolist(),
+        }
         for name in self.OPTIONAL:
             value = getattr(self, name)
             if value is not None:
@@ -343,7 +196,9 @@ def build_scenario(mapping: Mapping[str, Any] | None, n_quads: int | None, horiz
     if n_quads is not None:
         count = quads.get("count", n_quads)
         if count != n_quads or isinstance(count, bool):
-            raise SchemaError("wrong_dimension", f"scenario.quadrotors.count: is {count!r} but the message has {n_quads} quads")
+            raise SchemaError(
+                "wrong_dimension", f"scenario.quadrotors.count: is {count!r} but the message has {n_quads} quads"
+            )
         data["quadrotors"] = {**quads, "count": n_quads}
     try:
         scenario = scenario_from_mapping(data) if data else Scenario()
@@ -362,7 +217,9 @@ def _replace(settings: Any, **changes: Any) -> Any:
     return dataclasses.replace(settings, **changes)
 
 
-def decode_plan_request(payload: bytes, max_bytes: int | None = DEFAULT_MAX_PAYLOAD_BYTES, methods: Iterable[str] | None = None) -> PlanRequest:
+def decode_plan_request(
+    payload: bytes, max_bytes: int | None = DEFAULT_MAX_PAYLOAD_BYTES, methods: Iterable[str] | None = None
+) -> PlanRequest:
     """Parse and validate a plan request (or a streamed belief)."""
     return PlanRequest.from_object(parse_json_object(payload, max_bytes), methods)
 
@@ -388,7 +245,7 @@ class PlanReply:
     FIELDS = ("t", "u", "plan", "status", "iterations", "solve_ms", "target_cov_trace")
 
     @classmethod
-    def from_object(cls, obj: Mapping[str, Any]) -> "PlanReply":
+    def from_object(cls, obj: Mapping[str, Any]) -> PlanReply:
         check_fields(obj, cls.FIELDS, ())
         t = number(obj["t"], "t")
         if not isinstance(obj["u"], list):
@@ -423,29 +280,6 @@ class PlanReply:
 
 def decode_plan_reply(payload: bytes) -> PlanReply:
     return PlanReply.from_object(parse_json_object(payload))
-
-
-@dataclass(frozen=True)
-class ErrorReply:
-    """``{"error": "<code>", "message": "..."}``: the payload of every error (no version field,
-    so that it can be produced before the request's version is known)."""
-
-    error: str
-    message: str
-
-    def encode(self) -> bytes:
-        return _encode({"error": self.error, "message": self.message})
-
-
-def decode_error_reply(payload: bytes) -> ErrorReply:
-    """The error in an error reply; a payload that is not one becomes ``internal``."""
-    try:
-        obj = json.loads(bytes(payload).decode("utf-8"))
-        if isinstance(obj, dict) and isinstance(obj.get("error"), str) and isinstance(obj.get("message"), str):
-            return ErrorReply(obj["error"], obj["message"])
-    except (ValueError, RecursionError):
-        pass
-    return ErrorReply("internal", f"malformed error reply: {bytes(payload)[:200]!r}")
 
 
 def check_encoding(encoding: Any) -> None:

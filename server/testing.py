@@ -25,7 +25,9 @@ def loopback_endpoint(port: int | None = None) -> str:
 
 
 @contextlib.contextmanager
-def running_service(settings: ServiceSettings = ServiceSettings(), endpoint: str | None = None) -> Iterator[tuple[PlannerService, str]]:
+def running_service(
+    settings: ServiceSettings = ServiceSettings(), endpoint: str | None = None
+) -> Iterator[tuple[PlannerService, str]]:
     """A :class:`PlannerService` listening on a free loopback port; closed on exit."""
     endpoint = endpoint or loopback_endpoint()
     service = PlannerService(service_settings(None, [endpoint]), settings)
@@ -45,7 +47,9 @@ def sample_belief(n_quads: int = 3, seed: int = 0, target=(0.5, 0.2, 0.1, 0.0)) 
     scenario = Scenario(quadrotors=QuadrotorSettings(count=n_quads))
     model = TeamModel.from_scenario(scenario)
     rng = np.random.default_rng(seed)
-    mean = np.concatenate([np.asarray(scenario.quadrotors.start_positions()).reshape(-1), np.asarray(target, dtype=float)])
+    mean = np.concatenate(
+        [np.asarray(scenario.quadrotors.start_positions()).reshape(-1), np.asarray(target, dtype=float)]
+    )
     mean[: 3 * n_quads] += rng.normal(scale=0.05, size=3 * n_quads)
     root = rng.normal(scale=0.01, size=(model.layout.dim, model.layout.dim))
     cov = initial_covariance(model, scenario) + root @ root.T

@@ -1,4 +1,10 @@
-"""Planners behind one interface (:class:`solvers.base.Planner`), created by name."""
+"""Planners behind one interface (:class:`occtrack.sim.planner.Planner`), created by name.
+
+:data:`PLANNERS` maps the name used on the command line and in the services to a factory
+``factory(scenario, model, rng) -> Planner``; :func:`register_planner` fills it. The mapping
+is contributed to occtrack through the entry-point group ``occtrack.planners``
+(``pyproject.toml``), which is how the simulator finds these planners without importing them.
+"""
 
 from __future__ import annotations
 
@@ -7,56 +13,87 @@ from collections.abc import Callable
 import numpy as np
 
 from occtrack.errors import InputError
-from solvers.base import Plan, Planner, PlanStats
+from solvers.base import Plan, Planner, PlanStats, PlanStatus
+
+#: Planner factories by the name used on the command line and in the services.
+PLANNERS: dict[str, Callable] = {}
 
 
+def register_planner(name: str):
+    """Decorator: register ``factory(scenario, model, rng) -> Planner`` as planner ``name``."""
+
+    def add(factory: Callable) -> Callable:
+        if name in PLANNERS:
+            raise ValueError(f"planner {name!r} registered twice")
+        PLANNERS[name] = factory
+        return factory
+
+    return add
+
+
+def with_recovery(planner: Planner, scenario, model) -> Planner:
+    """``planner`` wrapped in the search for a lost target (:mod:`solvers.recovery`) when the
+    scenario's ``tracking.recovery`` is on; every optimising planner gets it."""
+    if not scenario.tracking.recovery:
+        return planner
+    from solvers.recovery import RecoveringPlanner, SearchSettings
+
+    return RecoveringPlanner(planner, model, SearchSettings.from_scenario(scenario))
+
+
+def _belief_space(name: str, occlusions: bool) -> None:
+    @register_planner(name)
+    def factory(scenario, model, rng):
+        from solvers.mpc import BeliefSpacePlanner, PlannerOptions
+        from solvers.problem import spec_from_scenario
+
+        spec = spec_from_scenario(scenario, occlusions=occlusions)
+        planner = scenario.planner
+        options = PlannerOptions(continuation=tuple(planner.continuation), margin_time=planner.visibility_margin_time)
+        inner = BeliefSpacePlanner(
+            name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms, options
+        )
+        return with_recovery(inner, scenario, model)
+
+
+def _sampling(kind: str) -> None:
+    @register_planner(kind)
+    def factory(scenario, model, rng):
+        from solvers.problem import spec_from_scenario
+        from solvers.sampling import SamplingPlanner
+
+        planner = scenario.planner
+        inner = SamplingPlanner(
+            kind,
+            kind,
+            spec_from_scenario(scenario),
+            scenario.quadrotors.max_speed,
+            planner.availability_slope,
+            planner.samples,
+            rng,
+            planner.visibility_margin_time,
+        )
+        return with_recovery(inner, scenario, model)
+
+
+_belief_space("ours", occlusions=True)
+_belief_space("no-occlusion", occlusions=False)
+_sampling("random")
+_sampling("lattice")
+
+
+@register_planner("chain")
 def _chain(scenario, model, rng):
     from solvers.heuristics import ChainFollower
 
     return ChainFollower(model)
 
 
+@register_planner("hover")
 def _hover(scenario, model, rng):
     from solvers.heuristics import Hover
 
     return Hover(model)
-
-
-def _belief_space(name: str, occlusions: bool):
-    def factory(scenario, model, rng):
-        from solvers.mpc import BeliefSpacePlanner
-        from solvers.problem import spec_from_scenario
-
-        from solvers.mpc import PlannerOptions
-
-        spec = spec_from_scenario(scenario, occlusions=occlusions)
-        planner = scenario.planner
-        options = PlannerOptions(continuation=tuple(planner.continuation))
-        return BeliefSpacePlanner(name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms, options)
-
-    return factory
-
-
-def _sampling(kind: str):
-    def factory(scenario, model, rng):
-        from solvers.problem import spec_from_scenario
-        from solvers.sampling import SamplingPlanner
-
-        planner = scenario.planner
-        return SamplingPlanner(kind, kind, spec_from_scenario(scenario), scenario.quadrotors.max_speed, planner.availability_slope, planner.samples, rng)
-
-    return factory
-
-
-#: Planner factories by the name used on the command line and in the services.
-PLANNERS: dict[str, Callable] = {
-    "ours": _belief_space("ours", occlusions=True),
-    "no-occlusion": _belief_space("no-occlusion", occlusions=False),
-    "random": _sampling("random"),
-    "lattice": _sampling("lattice"),
-    "chain": _chain,
-    "hover": _hover,
-}
 
 
 def make_planner(name: str, scenario, model, rng: np.random.Generator) -> Planner:
@@ -68,4 +105,4 @@ def make_planner(name: str, scenario, model, rng: np.random.Generator) -> Planne
     return factory(scenario, model, rng)
 
 
-__all__ = ["PLANNERS", "Plan", "PlanStats", "Planner", "make_planner"]
+__all__ = ["PLANNERS", "Plan", "PlanStats", "PlanStatus", "Planner", "make_planner", "register_planner"]

@@ -12,6 +12,7 @@ Each backend's timing excludes the one-off symbolic construction, reported separ
 
 from __future__ import annotations
 
+import enum
 import time
 from dataclasses import dataclass
 
@@ -52,7 +53,9 @@ def record_cases(n: int, horizon: int, steps: int, seed: int) -> tuple[list[Benc
     def recording_plan(mean, cov, t):
         start = planner.warm_start()
         result = plan(mean, cov, t)
-        cases.append(BenchCase(mean.copy(), cov.copy(), start, result.stats.cost, result.stats.solve_ms, result.stats.iterations))
+        cases.append(
+            BenchCase(mean.copy(), cov.copy(), start, result.stats.cost, result.stats.solve_ms, result.stats.iterations)
+        )
         return result
 
     planner.plan = recording_plan
@@ -60,12 +63,28 @@ def record_cases(n: int, horizon: int, steps: int, seed: int) -> tuple[list[Benc
     return cases, build_s
 
 
-def reference_solver(problem, kind: str):
+class Reference(enum.StrEnum):
+    """A solver that solves the same problems from the same starts, for comparison."""
+
+    IPOPT = "ipopt"
+    CASADI_SQP = "casadi-sqp"
+
+    @property
+    def key_prefix(self) -> str:
+        """Prefix of this reference's keys in the JSON rows."""
+        return "ipopt" if self is Reference.IPOPT else "casadi_sqp"
+
+    @property
+    def gap_key(self) -> str:
+        return "cost_gap_rel" if self is Reference.IPOPT else "casadi_sqp_cost_gap_rel"
+
+
+def reference_solver(problem, kind: Reference):
     import casadi as ca
 
     w, p, total = problem.symbols
     nlp = {"x": w, "p": p, "f": total}
-    if kind == "ipopt":
+    if kind is Reference.IPOPT:
         options = {
             "print_time": False,
             "ipopt.print_level": 0,
@@ -81,7 +100,7 @@ def reference_solver(problem, kind: str):
     return casadi_sqp_solver(problem, SQPSettings())
 
 
-def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[str, ...]) -> dict:
+def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[Reference, ...]) -> dict:
     from solvers.problem import planning_problem, spec_from_scenario
 
     cases, build_s = record_cases(n, horizon, steps, seed)
@@ -98,7 +117,7 @@ def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[st
         "step_ms_p90": float(np.percentile(step_ms, 90)),
         "sqp_iterations_median": float(np.median([c.iterations for c in cases])),
     }
-    for kind in references:
+    for kind in map(Reference, references):
         solver = reference_solver(problem, kind)
         times, gaps = [], []
         for case in cases:
@@ -108,17 +127,17 @@ def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[st
             times.append((time.perf_counter() - started) * 1e3)
             reference = float(result["f"])
             gaps.append((case.cost - reference) / abs(reference))
-        prefix = "ipopt" if kind == "ipopt" else "casadi_sqp"
-        row[f"{prefix}_ms_median"] = float(np.median(times))
-        row[f"{prefix}_time_ratio"] = float(np.median(times) / max(row["step_ms_median"], 1e-9))
-        row["cost_gap_rel" if kind == "ipopt" else "casadi_sqp_cost_gap_rel"] = float(np.median(gaps))
-        row[("cost_gap_rel" if kind == "ipopt" else "casadi_sqp_cost_gap_rel") + "_max"] = float(np.max(gaps))
+        row[f"{kind.key_prefix}_ms_median"] = float(np.median(times))
+        row[f"{kind.key_prefix}_time_ratio"] = float(np.median(times) / max(row["step_ms_median"], 1e-9))
+        row[kind.gap_key] = float(np.median(gaps))
+        row[kind.gap_key + "_max"] = float(np.max(gaps))
     return row
 
 
 def format_row(row: dict) -> str:
     text = (
-        f"quads {row['quads']:>2}  h {row['horizon']}  step median {row['step_ms_median']:7.2f} ms  p90 {row['step_ms_p90']:7.2f} ms  "
+        f"quads {row['quads']:>2}  h {row['horizon']}  step median {row['step_ms_median']:7.2f} ms  p90 "
+        f"{row['step_ms_p90']:7.2f} ms  "
         f"SQP iterations {row['sqp_iterations_median']:4.1f}  build {row['build_s']:.1f} s"
     )
     if "ipopt_ms_median" in row:
@@ -128,7 +147,8 @@ def format_row(row: dict) -> str:
         )
     if "casadi_sqp_ms_median" in row:
         text += (
-            f"\n          CasADi sqpmethod+OSQP {row['casadi_sqp_ms_median']:8.2f} ms (x{row['casadi_sqp_time_ratio']:.1f})  "
+            f"\n          CasADi sqpmethod+OSQP {row['casadi_sqp_ms_median']:8.2f} ms "
+            f"(x{row['casadi_sqp_time_ratio']:.1f})  "
             f"cost gap median {row['casadi_sqp_cost_gap_rel']:+.2e}"
         )
     return text

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from occtrack.models import TeamModel
-from solvers.base import Plan, PlanStats
+from solvers.base import Plan, PlanStats, PlanStatus
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,11 @@ class ChainFollower:
         self.settings = settings
         n = model.layout.n_quads
         self._fractions = np.linspace(0.0, 1.0, n) if n > 1 else np.ones(1)
-        self._altitudes = np.linspace(settings.top_altitude, settings.bottom_altitude, n) if n > 1 else np.array([settings.bottom_altitude])
+        self._altitudes = (
+            np.linspace(settings.top_altitude, settings.bottom_altitude, n)
+            if n > 1
+            else np.array([settings.bottom_altitude])
+        )
 
     def reset(self) -> None:
         pass
@@ -59,7 +63,7 @@ class ChainFollower:
         controls[:, 2] = self.settings.gain * (self._altitudes - quads[:, 2])
         controls = self.model.clip_controls(controls)[None]
         elapsed = (time.perf_counter() - start) * 1e3
-        return Plan(controls, PlanStats("ok", solve_ms=elapsed))
+        return Plan(controls, PlanStats(PlanStatus.OK, solve_ms=elapsed))
 
 
 class Hover:
@@ -74,4 +78,4 @@ class Hover:
         pass
 
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
-        return Plan(np.zeros((1, self.model.layout.n_quads, 3)), PlanStats("ok"))
+        return Plan(np.zeros((1, self.model.layout.n_quads, 3)), PlanStats(PlanStatus.OK))

@@ -15,14 +15,24 @@ and the best iterate so far is returned with status ``deadline``.
 
 from __future__ import annotations
 
+import enum
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from solvers.base import Plan, PlanStats
-from solvers.problem import ProblemSpec, planning_problem
+from solvers.base import Plan, PlanStats, PlanStatus
+from solvers.problem import ProblemSpec, planning_problem, target_margin
 from solvers.sqp import BoxQP, SQPSettings, solve_box_sqp
+
+
+class SolverBackend(enum.StrEnum):
+    """Which SQP solves the planning problem."""
+
+    #: :mod:`solvers.sqp`: trust-region SQP with OSQP subproblems and a wall-clock deadline.
+    BUILTIN = "builtin"
+    #: CasADi's ``sqpmethod`` with ``qpsol='osqp'`` (for comparison: no wall-clock limit).
+    CASADI = "casadi"
 
 
 @dataclass(frozen=True)
@@ -32,9 +42,11 @@ class PlannerOptions:
     #: Availability slopes solved in turn, each warm-started from the last (Patil's continuation);
     #: empty means the scenario's ``planner.availability_slope`` alone.
     continuation: tuple[float, ...] = ()
-    #: ``"builtin"``: :mod:`solvers.sqp`; ``"casadi"``: CasADi's ``sqpmethod`` with ``qpsol='osqp'``
-    #: (for comparison: it has no wall-clock limit, so ``deadline_ms`` only bounds the builtin one).
-    backend: str = "builtin"
+    #: s; the target counts as visible only that far inside a view, the distance it covers in
+    #: this time at its estimated speed (:func:`solvers.problem.target_margin`; 0: paper's Eq. 7).
+    margin_time: float = 0.0
+    #: The SQP (:class:`SolverBackend`; ``deadline_ms`` only bounds the builtin one).
+    backend: SolverBackend = SolverBackend.BUILTIN
     sqp: SQPSettings = field(default_factory=SQPSettings)
     #: Start each MPC step's quasi-Newton matrix from the last one, shifted (True), or afresh
     #: from the exact Hessian of the control-effort term, 2 gamma I (False).
@@ -44,7 +56,15 @@ class PlannerOptions:
 class BeliefSpacePlanner:
     """Plans by minimising the expected target uncertainty (Eq. 6) over the horizon."""
 
-    def __init__(self, name: str, spec: ProblemSpec, max_speed: float, slope: float, deadline_ms: float = 0.0, options: PlannerOptions = PlannerOptions()) -> None:
+    def __init__(
+        self,
+        name: str,
+        spec: ProblemSpec,
+        max_speed: float,
+        slope: float,
+        deadline_ms: float = 0.0,
+        options: PlannerOptions = PlannerOptions(),
+    ) -> None:
         self.name = name
         self.spec = spec
         self.problem = planning_problem(spec)
@@ -55,12 +75,14 @@ class BeliefSpacePlanner:
         size = self.problem.n_controls
         self.lower, self.upper = -max_speed * np.ones(size), max_speed * np.ones(size)
         self._block = 3 * spec.model.layout.n_quads
-        if options.backend == "builtin":
+        try:
+            self.backend = SolverBackend(options.backend)
+        except ValueError:
+            raise ValueError(f"backend: unknown {options.backend!r} ({', '.join(SolverBackend)})") from None
+        if self.backend is SolverBackend.BUILTIN:
             self._qp = BoxQP(size, options.sqp.qp_tolerance, options.sqp.qp_max_iterations)
-        elif options.backend == "casadi":
-            self._casadi = casadi_sqp_solver(self.problem, options.sqp)
         else:
-            raise ValueError(f"backend: unknown {options.backend!r} (builtin, casadi)")
+            self._casadi = casadi_sqp_solver(self.problem, options.sqp)
         self.reset()
 
     def reset(self) -> None:
@@ -96,14 +118,21 @@ class BeliefSpacePlanner:
         else:
             hessian = max(2.0 * self.spec.weights.gamma, 1e-6) * np.eye(self.problem.n_controls)
         iterations = qp_iterations = 0
-        status = "ok"
+        status = PlanStatus.OK
         cost = np.nan
+        margin = target_margin(self.spec.model, mean, self.options.margin_time)
         for slope in self.slopes:
-            p = self.problem.parameters(mean, cov, slope)
-            if self.options.backend == "builtin":
+            p = self.problem.parameters(mean, cov, slope, margin)
+            if self.backend is SolverBackend.BUILTIN:
                 result = solve_box_sqp(
-                    lambda x: _numeric(self.problem.cost_and_gradient(x, p)),
-                    w, self.lower, self.upper, self.options.sqp, self._qp, hessian, deadline,
+                    lambda x, p=p: _numeric(self.problem.cost_and_gradient(x, p)),
+                    w,
+                    self.lower,
+                    self.upper,
+                    self.options.sqp,
+                    self._qp,
+                    hessian,
+                    deadline,
                 )
                 w_next, cost, status, hessian = result.w, result.cost, result.status, result.hessian
                 iterations += result.iterations
@@ -111,12 +140,12 @@ class BeliefSpacePlanner:
             else:
                 w_next, cost, status, its, self._lam_x = self._solve_casadi(w, p)
                 iterations += its
-            if status == "non_finite" or not np.all(np.isfinite(w_next)):
+            if status is PlanStatus.NON_FINITE or not np.all(np.isfinite(w_next)):
                 break
             w = w_next
-            if status == "deadline":
+            if status is PlanStatus.DEADLINE:
                 break
-        if status == "non_finite" or not np.isfinite(cost):
+        if status is PlanStatus.NON_FINITE or not np.isfinite(cost):
             w, status = self._fallback(w, p)
             cost = float(self.problem.cost(w, p))
             hessian = None
@@ -125,18 +154,31 @@ class BeliefSpacePlanner:
         elapsed = (time.perf_counter() - started) * 1e3
         return Plan(self.problem.controls(w), PlanStats(status, iterations, qp_iterations, elapsed, float(cost)))
 
-    def _fallback(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, str]:
+    def _fallback(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, PlanStatus]:
         if np.all(np.isfinite(w)) and np.isfinite(float(self.problem.cost(w, p))):
-            return w, "fallback:warm_start"
-        return np.zeros_like(w), "fallback:hover"
+            return w, PlanStatus.FALLBACK_WARM_START
+        return np.zeros_like(w), PlanStatus.FALLBACK_HOVER
 
     def _solve_casadi(self, w: np.ndarray, p: np.ndarray):
         solver = self._casadi
         result = solver(x0=w, p=p, lbx=self.lower, ubx=self.upper, lam_x0=self._lam_x)
         stats = solver.stats()
-        status = "converged" if stats.get("success") else str(stats.get("return_status", "failed"))
-        return (np.asarray(result["x"]).ravel(), float(result["f"]), status, int(stats.get("iter_count", 0)),
-                np.asarray(result["lam_x"]).ravel())
+        status = _casadi_status(stats)
+        return (
+            np.asarray(result["x"]).ravel(),
+            float(result["f"]),
+            status,
+            int(stats.get("iter_count", 0)),
+            np.asarray(result["lam_x"]).ravel(),
+        )
+
+
+def _casadi_status(stats: dict) -> PlanStatus:
+    """A CasADi ``sqpmethod`` outcome as a :class:`PlanStatus`."""
+    if stats.get("success"):
+        return PlanStatus.CONVERGED
+    text = str(stats.get("return_status", "")).lower()
+    return PlanStatus.MAX_ITER if "maximum" in text and "iter" in text else PlanStatus.FAILED
 
 
 def _numeric(values) -> tuple[float, np.ndarray]:
@@ -158,6 +200,15 @@ def casadi_sqp_solver(problem, settings: SQPSettings):
         "print_time": False,
         "print_status": False,
         "error_on_fail": False,
-        "qpsol_options": {"osqp": {"verbose": False, "eps_abs": settings.qp_tolerance, "eps_rel": settings.qp_tolerance, "polishing": False}, "error_on_fail": False, "print_problem": False},
+        "qpsol_options": {
+            "osqp": {
+                "verbose": False,
+                "eps_abs": settings.qp_tolerance,
+                "eps_rel": settings.qp_tolerance,
+                "polishing": False,
+            },
+            "error_on_fail": False,
+            "print_problem": False,
+        },
     }
     return ca.nlpsol("sqp", "sqpmethod", {"x": w, "p": p, "f": total}, options)

@@ -2,7 +2,8 @@
 
 Decision variables: the velocity controls of all quadrotors over ``h`` steps, stacked step
 by step, ``w = [u_0; ...; u_{h-1}]`` with ``u_k = [u_k^(1); ...; u_k^(n)]`` (m/s).
-Parameters: the current belief (mean and covariance, Eq. 1) and the availability slope.
+Parameters: the current belief (mean and covariance, Eq. 1), the availability slope and the
+target's visibility margin (:func:`target_margin`; 0 is the paper's Eq. 7).
 
 Belief dynamics (Eq. 5 with maximum-likelihood observations, Sec. III-A): the mean follows
 ``f(x, u, 0)``; the covariance is predicted (Eq. 5d) and then updated with every measurement
@@ -13,9 +14,8 @@ quadrotor changes, through its shadow, what the others see. The update is the ba
 information form :func:`occtrack.belief.update_all_information`, algebraically equal to the
 estimator's sequential fusion with ML observations.
 
-Cost (Eq. 6): ``sum_{k=1..h} [alpha tr(Sigma_k^targ) + beta c_col(x_k)] + sum_{k=0..h-1}
-gamma |u_k|^2`` with ``c_col(x) = sum_{i<j} max(d_max - |x_j - x_i|^2, 0)``. The terms at
-``k = 0`` of the paper's sum do not depend on the controls and are left out.
+Cost (Eq. 6): :func:`occtrack.objective.belief_space_cost`, the same function the numeric
+side evaluates, here on CasADi symbols.
 
 Derivatives are exact (CasADi's algorithmic differentiation of the closed-form signed
 distance, which is piecewise smooth: the active piece of the boundary changes at kinks).
@@ -29,23 +29,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from occtrack.belief import information_update, measurement_weights, predict, target_cov_trace
+from occtrack.belief import measurement_weights
 from occtrack.models import TeamModel
+from occtrack.objective import CostWeights, belief_space_cost, collision_cost
 from occtrack.visibility import availabilities
-
-
-@dataclass(frozen=True)
-class CostWeights:
-    """Weights of Eq. 6 (paper Sec. IV: alpha = 1e6, beta = 1e2, gamma = 1)."""
-
-    alpha: float = 1e6
-    beta: float = 1e2
-    gamma: float = 1.0
-    collision_distance_sq: float = 0.5  # m^2, d_max
-
-    @classmethod
-    def from_settings(cls, planner) -> "CostWeights":
-        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq)
 
 
 @dataclass(frozen=True)
@@ -56,16 +43,6 @@ class ProblemSpec:
     horizon: int
     weights: CostWeights
     occlusions: bool = True
-
-
-def collision_cost(quads: list, d_max: float):
-    """``sum_{i<j} max(d_max - |x_j - x_i|^2, 0)`` (Eq. 6)."""
-    total = 0.0
-    for i in range(len(quads)):
-        for j in range(i + 1, len(quads)):
-            gap = quads[j] - quads[i]
-            total = total + ca.fmax(d_max - ca.dot(gap, gap), 0.0)
-    return total
 
 
 class PlanningProblem:
@@ -87,51 +64,66 @@ class PlanningProblem:
         layout = model.layout
         n, dim = layout.n_quads, layout.dim
         self.n_controls = 3 * n * h
-        self.n_parameters = dim + dim * dim + 1
+        self.n_parameters = dim + dim * dim + 2
         self.sensing = self._sensing_function(spec)
 
         w = ca.MX.sym("w", self.n_controls)
         p = ca.MX.sym("p", self.n_parameters)
         mean = p[:dim]
         cov = ca.reshape(p[dim : dim + dim * dim], dim, dim)
-        slope = p[-1]
-        traces, collision, effort = [], 0.0, 0.0
-        for k in range(h):
-            u = w[3 * n * k : 3 * n * (k + 1)]
-            mean, cov = predict(model, mean, cov, u)
-            weights, step_collision = self.sensing(mean, slope)
-            cov = information_update(model, cov, weights)
-            traces.append(target_cov_trace(model, cov))
-            collision = collision + step_collision
-            effort = effort + ca.dot(u, u)
-        weights = spec.weights
-        total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
+        slope, margin = p[-2], p[-1]
+        controls = [w[3 * n * k : 3 * n * (k + 1)] for k in range(h)]
+        terms = belief_space_cost(model, spec.weights, mean, cov, controls, lambda m: self.sensing(m, slope, margin))
+        traces, collision, effort, total = terms.traces, terms.collision, terms.effort, terms.total
         self.cost = ca.Function("cost", [w, p], [total], ["w", "p"], ["cost"])
         self.cost_and_gradient = ca.Function(
             "cost_and_gradient", [w, p], [total, ca.gradient(total, w)], ["w", "p"], ["cost", "gradient"]
         )
-        self.terms = ca.Function("terms", [w, p], [ca.vertcat(*traces), collision, effort], ["w", "p"], ["traces", "collision", "effort"])
+        self.terms = ca.Function(
+            "terms", [w, p], [ca.vertcat(*traces), collision, effort], ["w", "p"], ["traces", "collision", "effort"]
+        )
         self.symbols = (w, p, total)
 
     @staticmethod
     def _sensing_function(spec: ProblemSpec) -> ca.Function:
-        """SX function ``(mean, slope) -> (information weights, collision cost)`` (Eqs. 5c, 6, 7)."""
+        """SX function ``(mean, slope, margin) -> (information weights, collision cost)`` (Eqs. 5c, 6, 7)."""
         model = spec.model
         layout = model.layout
         mean = ca.SX.sym("mean", layout.dim)
         slope = ca.SX.sym("slope")
-        deltas = availabilities(model, mean, slope, occlusions=spec.occlusions)
+        margin = ca.SX.sym("margin")
+        deltas = availabilities(model, mean, slope, occlusions=spec.occlusions, target_margin=margin)
         weights = ca.vertcat(*measurement_weights(model, mean, deltas))
         quads = [mean[layout.quad(i)] for i in range(layout.n_quads)]
         collision = collision_cost(quads, spec.weights.collision_distance_sq)
-        return ca.Function("sensing", [mean, slope], [weights, collision], ["mean", "slope"], ["weights", "collision"])
+        return ca.Function(
+            "sensing",
+            [mean, slope, margin],
+            [weights, collision],
+            ["mean", "slope", "margin"],
+            ["weights", "collision"],
+        )
 
-    def parameters(self, mean: np.ndarray, cov: np.ndarray, slope: float) -> np.ndarray:
-        return np.concatenate([np.asarray(mean, float).ravel(), np.asarray(cov, float).ravel(order="F"), [slope]])
+    def parameters(self, mean: np.ndarray, cov: np.ndarray, slope: float, margin: float = 0.0) -> np.ndarray:
+        """``p`` for the belief ``(mean, cov)``, availability ``slope`` (1/m) and target ``margin`` (m)."""
+        return np.concatenate(
+            [np.asarray(mean, float).ravel(), np.asarray(cov, float).ravel(order="F"), [slope, margin]]
+        )
 
     def controls(self, w: np.ndarray) -> np.ndarray:
         """``w`` as ``(horizon, n_quads, 3)``."""
         return np.asarray(w, float).reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
+
+
+def target_margin(model: TeamModel, mean: np.ndarray, margin_time: float) -> float:
+    """How far inside a view the target must be to count as visible (m): the distance it covers
+    in ``margin_time`` (s) at its estimated speed. A target that turns while the estimate still
+    extrapolates its old heading departs from the prediction by about that much before the
+    estimator notices, so views that keep this margin do not lose it in a turn; a slow target
+    costs no margin and is watched from as close as the noise model makes best."""
+    velocity = np.asarray(mean, float)[model.layout.target][2:4]
+    return float(margin_time * np.linalg.norm(velocity)) if margin_time > 0 else 0.0
+
 
 @functools.lru_cache(maxsize=16)
 def planning_problem(spec: ProblemSpec) -> PlanningProblem:

@@ -27,6 +27,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sparse
 
+from solvers.base import PlanStatus
+
 
 @dataclass(frozen=True)
 class SQPSettings:
@@ -56,7 +58,7 @@ class SQPSettings:
 class SQPResult:
     w: np.ndarray
     cost: float
-    status: str
+    status: PlanStatus
     iterations: int
     qp_iterations: int
     evaluations: int
@@ -111,7 +113,9 @@ class BoxQP:
         if not free.any():
             return d
         polished = d.copy()
-        polished[active] = np.where(d[active] - lower[active] <= upper[active] - d[active], lower[active], upper[active])
+        polished[active] = np.where(
+            d[active] - lower[active] <= upper[active] - d[active], lower[active], upper[active]
+        )
         rhs = -(g[free] + B[np.ix_(free, active)] @ polished[active])
         try:
             polished[free] = np.linalg.solve(B[np.ix_(free, free)], rhs)
@@ -168,27 +172,27 @@ def solve_box_sqp(
     size = len(w)
     B = np.eye(size) if hessian is None else hessian.copy()
     if not (np.isfinite(f) and np.all(np.isfinite(g))):
-        return SQPResult(w, f, "non_finite", 0, 0, evaluations, B)
+        return SQPResult(w, f, PlanStatus.NON_FINITE, 0, 0, evaluations, B)
     radius = settings.trust_radius
     qp_iterations = 0
-    status = "max_iter"
+    status = PlanStatus.MAX_ITER
     first_update = hessian is None and settings.rescale_initial
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):
         if _projected_gradient(w, g, lower, upper) <= settings.tolerance * (1.0 + abs(f)):
-            status, iteration = "converged", iteration - 1
+            status, iteration = PlanStatus.CONVERGED, iteration - 1
             break
         if deadline is not None and time.perf_counter() > deadline:
-            status, iteration = "deadline", iteration - 1
+            status, iteration = PlanStatus.DEADLINE, iteration - 1
             break
         d, its, ok = qp.solve(B, g, np.maximum(lower - w, -radius), np.minimum(upper - w, radius))
         qp_iterations += its
         if not ok:
-            status = "qp_failed"
+            status = PlanStatus.QP_FAILED
             break
         predicted = -(g @ d + 0.5 * d @ B @ d)
         if predicted <= 1e-14 * (1.0 + abs(f)):
-            status = "converged"
+            status = PlanStatus.CONVERGED
             break
         w_new = np.clip(w + d, lower, upper)
         f_new, g_new = cost_and_gradient(w_new)
@@ -204,11 +208,11 @@ def solve_box_sqp(
             w, f, g = w_new, f_new, g_new
             radius = max(radius * settings.trust_expand, settings.min_trust_radius) if ratio > 0.75 else radius
             if decrease <= settings.cost_tolerance * (1.0 + abs(f)):
-                status = "converged"
+                status = PlanStatus.CONVERGED
                 break
         else:
             radius *= settings.trust_shrink
             if radius < settings.min_trust_radius:
-                status = "small_step"
+                status = PlanStatus.SMALL_STEP
                 break
     return SQPResult(w, float(f), status, iteration, qp_iterations, evaluations, B)

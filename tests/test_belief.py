@@ -21,7 +21,7 @@ def _batch_information_update(mean, cov, Hs, zs, variances):
     """Batch posterior of independent linear measurements, in information form."""
     info = np.linalg.inv(cov)
     vector = info @ mean
-    for H, z, var in zip(Hs, zs, variances):
+    for H, z, var in zip(Hs, zs, variances, strict=True):
         info = info + H.T @ H / var
         vector = vector + H.T @ z / var
     post = np.linalg.inv(info)
@@ -43,7 +43,7 @@ def test_sequential_update_equals_batch_information_form(model, joseph):
     zs = [rng.normal(size=3) for _ in chosen]
     variances = rng.uniform(0.01, 0.5, size=len(chosen))
     m, P = mean, cov
-    for meas, z, var in zip(chosen, zs, variances):
+    for meas, z, var in zip(chosen, zs, variances, strict=True):
         m, P = update(model, m, P, meas, 1.0, z, noise_variance=var, joseph=joseph)
     ref_mean, ref_cov = _batch_information_update(mean, cov, [c.H for c in chosen], zs, variances)
     np.testing.assert_allclose(m, ref_mean, rtol=1e-9, atol=1e-10)
@@ -55,7 +55,9 @@ def test_zero_availability_leaves_belief_unchanged(model):
     dim = model.layout.dim
     mean, cov = rng.normal(size=dim), random_spd(rng, dim)
     for joseph in (True, False):
-        m, P = update(model, mean, cov, model.measurements[4], 0.0, rng.normal(size=3), noise_variance=0.1, joseph=joseph)
+        m, P = update(
+            model, mean, cov, model.measurements[4], 0.0, rng.normal(size=3), noise_variance=0.1, joseph=joseph
+        )
         np.testing.assert_array_equal(m, mean)
         np.testing.assert_allclose(P, cov, rtol=0, atol=1e-15)
 
@@ -164,5 +166,9 @@ def test_batch_information_form_equals_sequential_fusion_for_planning(model, sce
     batch = update_all_information(model, mean, cov, deltas)
     np.testing.assert_allclose(batch, sequential, rtol=1e-8, atol=1e-14)
     x_sym, P_sym, d_sym = ca.SX.sym("x", dim), ca.SX.sym("P", dim, dim), ca.SX.sym("d", len(deltas))
-    f = ca.Function("f", [x_sym, P_sym, d_sym], [update_all_information(model, x_sym, P_sym, [d_sym[i] for i in range(len(deltas))])])
+    f = ca.Function(
+        "f",
+        [x_sym, P_sym, d_sym],
+        [update_all_information(model, x_sym, P_sym, [d_sym[i] for i in range(len(deltas))])],
+    )
     np.testing.assert_allclose(np.asarray(f(mean, cov, deltas)), sequential, rtol=1e-8, atol=1e-14)

@@ -8,11 +8,31 @@ from occtrack.cli import main
 
 def test_table1_writes_json_markdown_and_figures(tmp_path, capsys):
     out = tmp_path / "t1"
-    code = main(["experiment", "table1", "--runs", "1", "--steps", "4", "--samples", "8", "--methods", "ours,random", "--workers", "1", "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "experiment",
+            "table1",
+            "--runs",
+            "1",
+            "--steps",
+            "4",
+            "--samples",
+            "8",
+            "--methods",
+            "ours,random",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     payload = json.loads((out / "table1.json").read_text())
     assert payload["samples"] == 8
-    assert set(payload["cells"]) == {f"{t}/{m}" for t in ("figure8", "spiral", "random_walk") for m in ("ours", "random")}
+    assert set(payload["cells"]) == {
+        f"{t}/{m}" for t in ("figure8", "spiral", "random_walk") for m in ("ours", "random")
+    }
     cell = payload["cells"]["spiral/ours"]
     assert len(cell["runs"]) == 1 and cell["runs"][0]["steps"] == 4
     markdown = (out / "table1.md").read_text()
@@ -24,7 +44,9 @@ def test_table1_writes_json_markdown_and_figures(tmp_path, capsys):
 
 def test_fig7_compares_with_and_without_occlusions(tmp_path):
     out = tmp_path / "f7"
-    assert main(["experiment", "fig7", "--runs", "1", "--steps", "3", "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(["experiment", "fig7", "--runs", "1", "--steps", "3", "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    )
     payload = json.loads((out / "fig7.json").read_text())
     assert {label.split("/")[1] for label in payload["cells"]} == {"ours", "no-occlusion"}
 
@@ -40,7 +62,14 @@ def test_bench_planner_writes_the_documented_keys(tmp_path, capsys):
     rows = json.loads(path.read_text())["results"]
     assert [r["quads"] for r in rows] == [1, 2]
     for row in rows:
-        for key in ("quads", "step_ms_median", "step_ms_p90", "sqp_iterations_median", "ipopt_ms_median", "cost_gap_rel"):
+        for key in (
+            "quads",
+            "step_ms_median",
+            "step_ms_p90",
+            "sqp_iterations_median",
+            "ipopt_ms_median",
+            "cost_gap_rel",
+        ):
             assert key in row
         assert row["step_ms_p90"] >= row["step_ms_median"] > 0
     assert "IPOPT" in capsys.readouterr().out

@@ -136,7 +136,11 @@ def test_symbolic_signed_distance_equals_numeric_and_has_correct_gradient():
     rng = np.random.default_rng(14)
     camera_sym, body_sym, occ_sym = ca.SX.sym("c", 3), ca.SX.sym("b", 3), ca.SX.sym("o", 3)
     sd = signed_distance_to_view(
-        [camera_sym[i] for i in range(3)], [body_sym[i] for i in range(3)], [[occ_sym[i] for i in range(3)]], VIEW, RADIUS
+        [camera_sym[i] for i in range(3)],
+        [body_sym[i] for i in range(3)],
+        [[occ_sym[i] for i in range(3)]],
+        VIEW,
+        RADIUS,
     )
     f = ca.Function("sd", [camera_sym, body_sym, occ_sym], [sd, ca.gradient(sd, occ_sym)])
     checked = 0
@@ -148,8 +152,11 @@ def test_symbolic_signed_distance_equals_numeric_and_has_correct_gradient():
         assert float(value) == pytest.approx(float(numeric), abs=1e-12)
         h = 1e-6
         fd = [
-            (signed_distance_to_view(camera, body, [np.add(occluder, h * e)], VIEW, RADIUS)
-             - signed_distance_to_view(camera, body, [np.subtract(occluder, h * e)], VIEW, RADIUS)) / (2 * h)
+            (
+                signed_distance_to_view(camera, body, [np.add(occluder, h * e)], VIEW, RADIUS)
+                - signed_distance_to_view(camera, body, [np.subtract(occluder, h * e)], VIEW, RADIUS)
+            )
+            / (2 * h)
             for e in np.eye(3)
         ]
         if np.allclose(fd, np.asarray(grad).ravel(), atol=1e-5):

@@ -13,8 +13,26 @@ from occtrack.pfuclt.baselines.independent import FUSIONS, fuse
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("baselines") / "ds"
-    assert main(["generate-dataset", "--robots", "3", "--duration", "6", "--seed", "8", "--out", str(out),
-                 "--landmark-range", "3", "--target-range", "inf"]) == 0
+    assert (
+        main(
+            [
+                "generate-dataset",
+                "--robots",
+                "3",
+                "--duration",
+                "6",
+                "--seed",
+                "8",
+                "--out",
+                str(out),
+                "--landmark-range",
+                "3",
+                "--target-range",
+                "inf",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -42,9 +60,28 @@ def _check_outputs(out, robots=("1", "2", "3")):
 @pytest.mark.parametrize("fusion", ["inverse-trace", "best"])
 def test_independent_end_to_end(dataset, tmp_path, fusion, capsys):
     out = tmp_path / "ind"
-    assert main(["estimate", str(dataset), "--method", "independent", "--fusion", fusion, "--particles", "100",
-                 "--seed", "1", "--out", str(out), "--drop-vision", "3:2-4"]) == 0
-    assert "independent" in capsys.readouterr().err          # progress bar
+    assert (
+        main(
+            [
+                "estimate",
+                str(dataset),
+                "--method",
+                "independent",
+                "--fusion",
+                fusion,
+                "--particles",
+                "100",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+                "--drop-vision",
+                "3:2-4",
+            ]
+        )
+        == 0
+    )
+    assert "independent" in capsys.readouterr().err  # progress bar
     summary = _check_outputs(out)
     assert summary["method"] == "independent" and summary["fusion"] == fusion
     by = summary["target_error_by_fusion"]
@@ -57,16 +94,20 @@ def test_independent_end_to_end(dataset, tmp_path, fusion, capsys):
 
 def test_ekf_end_to_end(dataset, tmp_path):
     out = tmp_path / "ekf"
-    assert main(["estimate", str(dataset), "--method", "ekf", "--out", str(out), "--no-progress",
-                 "--drop-comm", "2:2-3"]) == 0
+    assert (
+        main(["estimate", str(dataset), "--method", "ekf", "--out", str(out), "--no-progress", "--drop-comm", "2:2-3"])
+        == 0
+    )
     summary = _check_outputs(out)
     assert summary["method"] == "ekf" and summary["settings"]["object_model"] == "random-acceleration"
 
 
 def test_mmgo_end_to_end(dataset, tmp_path):
     out = tmp_path / "mmgo"
-    assert main(["estimate", str(dataset), "--method", "mmgo", "--mmgo-stride", "2", "--out", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(["estimate", str(dataset), "--method", "mmgo", "--mmgo-stride", "2", "--out", str(out), "--no-progress"])
+        == 0
+    )
     summary = _check_outputs(out)
     mm = summary["mmgo"]
     assert mm["stride"] == 2 and mm["lm_iterations"] >= 1 and mm["variables"] == 3 * (3 + 1) * mm["nodes"]
@@ -80,9 +121,7 @@ def test_bad_baseline_options(dataset, tmp_path, capsys):
 
 def test_fusion_rules_by_hand():
     """Section V-A's formulas on two robots and three times, including 'nobody saw it yet'."""
-    objects = np.array([[[0.0, 0, 0], [2.0, 0, 0]],
-                        [[0.0, 0, 0], [2.0, 0, 0]],
-                        [[1.0, 1, 0], [3.0, 1, 0]]])
+    objects = np.array([[[0.0, 0, 0], [2.0, 0, 0]], [[0.0, 0, 0], [2.0, 0, 0]], [[1.0, 1, 0], [3.0, 1, 0]]])
     log_w = np.array([[-np.inf, -np.inf], [np.log(3.0), np.log(1.0)], [np.log(1.0), -np.inf]])
     inv = np.array([[0.0, 0.0], [1.0, 3.0], [2.0, 0.0]])
     np.testing.assert_allclose(fuse(objects, log_w, inv, "average")[:, 0], [1.0, 1.0, 2.0])

@@ -8,15 +8,17 @@ import numpy as np
 
 from occtrack.pfuclt.baselines.independent import FUSIONS, fuse
 from occtrack.pfuclt.generator import GeneratorSettings, generate
-from occtrack.pfuclt.metrics import robot_errors, target_errors
+from occtrack.pfuclt.metrics import object_errors, robot_errors
 from occtrack.pfuclt.runner import run_method
 
 
 def _pooled_robot_error(n_robots: int, method: str, seeds) -> float:
     errs = []
     for seed in seeds:
-        ds = generate(GeneratorSettings(robots=n_robots, duration=60.0, landmark_range=3.0, target_range=3.0),
-                      np.random.default_rng(100 + seed))
+        ds = generate(
+            GeneratorSettings(robots=n_robots, duration=60.0, landmark_range=3.0, target_range=3.0),
+            np.random.default_rng(100 + seed),
+        )
         res = run_method(ds, method, seed, particles=250)
         errs.extend(robot_errors(ds, res.t, res.robots).values())
     return float(np.median(np.concatenate(errs)))
@@ -54,14 +56,16 @@ def test_pfuclt_beats_every_independent_fusion_on_fig2_setting():
     PF-UCLT than by its independent PF (held on all five seeds).
     """
     for seed in (0, 1):
-        ds = generate(GeneratorSettings(robots=4, duration=60.0, landmark_range=2.0, target_range=float("inf"),
-                                        occlusions=False), np.random.default_rng(seed))
+        ds = generate(
+            GeneratorSettings(robots=4, duration=60.0, landmark_range=2.0, target_range=float("inf"), occlusions=False),
+            np.random.default_rng(seed),
+        )
         pf = run_method(ds, "pfuclt", seed, particles=300)
         ind = run_method(ds, "independent", seed, particles=300)
-        pf_err = np.median(target_errors(ds, pf.t, pf.target))
+        pf_err = np.median(object_errors(ds, pf.t, pf.object_position))
         for f in FUSIONS:
             est = fuse(ind.info["objects"], ind.info["log_w"], ind.info["inv_trace"], f)
-            assert pf_err < np.median(target_errors(ds, ind.t, est)), (seed, f)
+            assert pf_err < np.median(object_errors(ds, ind.t, est)), (seed, f)
         worst_pf = max(np.median(e) for e in robot_errors(ds, pf.t, pf.robots).values())
         worst_ind = max(np.median(e) for e in robot_errors(ds, ind.t, ind.robots).values())
         assert worst_pf < worst_ind, (seed, worst_pf, worst_ind)

@@ -12,8 +12,29 @@ from occtrack.cli import main
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "ds"
-    assert main(["generate-dataset", "--robots", "3", "--duration", "6", "--seed", "5", "--out", str(out),
-                 "--landmarks", "8", "--landmark-range", "4", "--target-range", "inf", "--no-occlusions"]) == 0
+    assert (
+        main(
+            [
+                "generate-dataset",
+                "--robots",
+                "3",
+                "--duration",
+                "6",
+                "--seed",
+                "5",
+                "--out",
+                str(out),
+                "--landmarks",
+                "8",
+                "--landmark-range",
+                "4",
+                "--target-range",
+                "inf",
+                "--no-occlusions",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -34,13 +55,31 @@ def test_generate_dataset_writes_the_format(dataset):
     header, rows = _read(dataset / "odometry.csv")
     assert header == ["t", "robot", "dx", "dy", "dtheta"] and len(rows) == 3 * 6 * 33
     t_obs = {r[0] for r in _read(dataset / "landmark_obs.csv")[1]}
-    assert len(t_obs) == pytest.approx(6 * 16.5, abs=1)    # 16.5 Hz
+    assert len(t_obs) == pytest.approx(6 * 16.5, abs=1)  # 16.5 Hz
 
 
 def test_same_seed_same_dataset(dataset, tmp_path):
     again = tmp_path / "again"
-    main(["generate-dataset", "--robots", "3", "--duration", "6", "--seed", "5", "--out", str(again),
-          "--landmarks", "8", "--landmark-range", "4", "--target-range", "inf", "--no-occlusions"])
+    main(
+        [
+            "generate-dataset",
+            "--robots",
+            "3",
+            "--duration",
+            "6",
+            "--seed",
+            "5",
+            "--out",
+            str(again),
+            "--landmarks",
+            "8",
+            "--landmark-range",
+            "4",
+            "--target-range",
+            "inf",
+            "--no-occlusions",
+        ]
+    )
     for name in ("odometry.csv", "landmark_obs.csv", "target_obs.csv", "truth_target.csv"):
         assert (again / name).read_text() == (dataset / name).read_text()
 
@@ -48,10 +87,28 @@ def test_same_seed_same_dataset(dataset, tmp_path):
 @pytest.mark.parametrize("method", ["pfuclt", "naive"])
 def test_estimate_writes_outputs(dataset, tmp_path, method, capsys):
     out = tmp_path / "est"
-    code = main(["estimate", str(dataset), "--method", method, "--robot", "1", "--particles", "100", "--seed", "2",
-                 "--out", str(out), "--drop-comm", "2:1-2.5", "--drop-vision", "3:4-end"])
+    code = main(
+        [
+            "estimate",
+            str(dataset),
+            "--method",
+            method,
+            "--robot",
+            "1",
+            "--particles",
+            "100",
+            "--seed",
+            "2",
+            "--out",
+            str(out),
+            "--drop-comm",
+            "2:1-2.5",
+            "--drop-vision",
+            "3:4-end",
+        ]
+    )
     assert code == 0
-    assert "estimate" in capsys.readouterr().err      # the progress bar goes to stderr
+    assert "estimate" in capsys.readouterr().err  # the progress bar goes to stderr
     header, rows = _read(out / "est_robots.csv")
     assert header == ["t", "robot", "x", "y", "theta"]
     times = sorted({float(r[0]) for r in rows})
@@ -78,7 +135,7 @@ def test_summary_errors_are_recomputable(dataset, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     for rid in (1, 2, 3):
         e, tr = est[est[:, 1] == rid], truth[truth[:, 1] == rid]
-        tx = dict(zip(tr[:, 0].round(6), tr[:, 2:4]))
+        tx = dict(zip(tr[:, 0].round(6), tr[:, 2:4], strict=True))
         err = [np.linalg.norm(r[2:4] - tx[round(r[0], 6)]) for r in e]
         assert summary["robot_error_median_m"][str(rid)] == pytest.approx(np.median(err), rel=1e-6)
     # The object error only counts while some robot sees it.
@@ -96,8 +153,24 @@ def test_user_errors_exit_2_without_traceback(dataset, tmp_path, capsys):
     assert "runs the filter" in capsys.readouterr().err
     assert main(["estimate", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert main(["generate-dataset", "--robots", "2", "--duration", "1", "--seed", "1", "--out", str(tmp_path / "g"),
-                 "--obs-rate", "10"]) == 2
+    assert (
+        main(
+            [
+                "generate-dataset",
+                "--robots",
+                "2",
+                "--duration",
+                "1",
+                "--seed",
+                "1",
+                "--out",
+                str(tmp_path / "g"),
+                "--obs-rate",
+                "10",
+            ]
+        )
+        == 2
+    )
     assert "obs-rate" in capsys.readouterr().err
     with pytest.raises(SystemExit) as info:  # argparse type errors exit 2 themselves
         main(["estimate", str(dataset), "--odometry-alphas", "0.1,-0.1,0,0", "--out", str(tmp_path / "x")])

@@ -26,13 +26,13 @@ def test_round_trip(folder, small):
     assert ds.meta.robots == small.meta.robots
     assert ds.meta.odometry_noise == small.meta.odometry_noise
     assert ds.meta.extra["generator"]["robots"] == 2
-    for name in ("landmarks", "odometry", "landmark_obs", "target_obs", "truth_robots", "truth_target"):
+    for name in ("landmarks", "odometry", "landmark_obs", "object_obs", "truth_robots", "truth_object"):
         a, b = getattr(ds, name), getattr(small, name)
         assert a.columns == b.columns == tuple(c for c, _ in SCHEMAS[a.name])
         for c in a.columns:
             np.testing.assert_allclose(a[c], b[c], rtol=1e-9, atol=1e-9)
     # Observations of one step share their t exactly after the round trip.
-    assert set(np.unique(ds.target_obs["t"])) <= set(np.unique(ds.odometry["t"]))
+    assert set(np.unique(ds.object_obs["t"])) <= set(np.unique(ds.odometry["t"]))
 
 
 def test_headers_are_exactly_the_issue_names(folder):
@@ -47,8 +47,16 @@ def test_headers_are_exactly_the_issue_names(folder):
     for name, header in expected.items():
         assert (folder / name).read_text().splitlines()[0] == header
     meta = json.loads((folder / "meta.json").read_text())
-    for key in ("robots", "field", "odometry_noise", "initial_poses", "initial_pose_std", "initial_target",
-                "initial_target_std", "target_accel_std"):
+    for key in (
+        "robots",
+        "field",
+        "odometry_noise",
+        "initial_poses",
+        "initial_pose_std",
+        "initial_target",
+        "initial_target_std",
+        "target_accel_std",
+    ):
         assert key in meta
 
 
@@ -56,7 +64,7 @@ def test_missing_truth_is_fine(folder):
     (folder / "truth_robots.csv").unlink()
     (folder / "truth_target.csv").unlink()
     ds = read_dataset(folder)
-    assert ds.truth_robots is None and ds.truth_target is None
+    assert ds.truth_robots is None and ds.truth_object is None
 
 
 def _replace_line(path, line_no, text):
@@ -165,7 +173,7 @@ def test_missing_required_file(folder):
 def test_invalid_json_names_line_and_column(folder):
     text = (folder / "meta.json").read_text().replace('"field": [', '"field": [,', 1)
     (folder / "meta.json").write_text(text)
-    line = next(i for i, l in enumerate(text.splitlines(), 1) if '"field": [,' in l)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if '"field": [,' in row)
     _expect(folder, "meta.json", line, None, "invalid JSON")
 
 
@@ -174,7 +182,7 @@ def test_meta_bad_value_names_the_key_and_its_line(folder):
     meta["initial_pose_std"] = [0.1, -0.1, 0.1]
     text = json.dumps(meta, indent=2)
     (folder / "meta.json").write_text(text)
-    line = next(i for i, l in enumerate(text.splitlines(), 1) if '"initial_pose_std"' in l)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if '"initial_pose_std"' in row)
     _expect(folder, "meta.json", line, 3, "key 'initial_pose_std'")
 
 

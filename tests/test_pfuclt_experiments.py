@@ -14,27 +14,55 @@ def _load(out, name):
 
 def test_fig2_smoke(tmp_path, capsys):
     out = tmp_path / "fig2"
-    assert main(["experiment", "pfuclt-fig2", "--runs", "2", "--duration", "3", "--particles", "50",
-                 "--out", str(out)]) == 0
-    assert "pfuclt-fig2" in capsys.readouterr().err                  # tqdm bar
+    assert (
+        main(["experiment", "pfuclt-fig2", "--runs", "2", "--duration", "3", "--particles", "50", "--out", str(out)])
+        == 0
+    )
+    assert "pfuclt-fig2" in capsys.readouterr().err  # tqdm bar
     r = _load(out, "fig2")
     assert r["figures"] == ["fig2.png"]
     assert r["settings"]["landmark_range"] == 2.0 and r["settings"]["target_range"] == float("inf")
     assert r["settings"]["occlusions"] is False and r["settings"]["runs"] == 2
     assert set(r["robot_error_median_m"]) == {"independent", "pfuclt"}
     assert set(r["robot_error_median_m"]["pfuclt"]) == {"1", "2", "3", "4"}
-    assert set(r["target_error_median_m"]) == {"average", "weight-sum", "inverse-trace", "best",
-                                               "best-inverse-trace", "pfuclt"}
+    assert set(r["target_error_median_m"]) == {
+        "average",
+        "weight-sum",
+        "inverse-trace",
+        "best",
+        "best-inverse-trace",
+        "pfuclt",
+    }
     assert isinstance(r["pfuclt_beats_every_fusion"], bool) and len(r["runs"]) == 2
 
 
 def test_fig3_smoke(tmp_path):
     out = tmp_path / "fig3"
-    assert main(["experiment", "pfuclt-fig3", "--robots", "2,3", "--datasets", "1", "--runs", "1",
-                 "--duration", "2", "--particles", "50", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "experiment",
+                "pfuclt-fig3",
+                "--robots",
+                "2,3",
+                "--datasets",
+                "1",
+                "--runs",
+                "1",
+                "--duration",
+                "2",
+                "--particles",
+                "50",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = _load(out, "fig3")
     assert r["figures"] == ["fig3.png"]
-    assert len(r["results"]) == 2 * 2 * 2                 # subexperiments x N x methods
+    assert len(r["results"]) == 2 * 2 * 2  # subexperiments x N x methods
     assert {row["subexperiment"] for row in r["results"]} == {"A", "B"}
     assert all(row["iteration_ms_mean"] > 0 for row in r["results"])
     assert set(r["fits"]) == {"A/pfuclt", "A/naive", "B/pfuclt", "B/naive"}
@@ -43,8 +71,28 @@ def test_fig3_smoke(tmp_path):
 
 def test_fig4_smoke(tmp_path):
     out = tmp_path / "fig4"
-    assert main(["experiment", "pfuclt-fig4", "--robots", "2,3", "--datasets", "1", "--runs", "1",
-                 "--duration", "3", "--particles", "50", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "experiment",
+                "pfuclt-fig4",
+                "--robots",
+                "2,3",
+                "--datasets",
+                "1",
+                "--runs",
+                "1",
+                "--duration",
+                "3",
+                "--particles",
+                "50",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = _load(out, "fig4")
     assert r["figures"] == ["fig4.png"]
     assert r["settings"]["obs_range"] == 3.0 and r["settings"]["occlusions"] is True
@@ -52,14 +100,35 @@ def test_fig4_smoke(tmp_path):
     for e in r["results"]:
         assert 0 <= e["target_visible_fraction"] <= 1
         for m in ("pfuclt", "naive"):
-            assert set(e[m]) == {"robot_error_median_m", "robot_error_p75_m", "target_error_median_m",
-                                 "target_error_p75_m", "iteration_ms_median"}
+            assert set(e[m]) == {
+                "robot_error_median_m",
+                "robot_error_p75_m",
+                "target_error_median_m",
+                "target_error_p75_m",
+                "iteration_ms_median",
+            }
 
 
 def test_failures_smoke(tmp_path):
     out = tmp_path / "fail"
-    assert main(["experiment", "pfuclt-failures", "--duration", "6", "--particles", "50", "--mmgo-stride", "3",
-                 "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "experiment",
+                "pfuclt-failures",
+                "--duration",
+                "6",
+                "--particles",
+                "50",
+                "--mmgo-stride",
+                "3",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = _load(out, "failures")
     assert r["figures"] == ["fig6.png", "fig7.png", "fig8.png", "fig9.png"]
     assert list(r["scenarios"]) == ["permanent-comm", "temporary-comm", "permanent-vision", "temporary-vision"]

@@ -23,30 +23,38 @@ def one_robot():
     ds = generate(GeneratorSettings(robots=1, duration=40.0, landmark_range=4.0), np.random.default_rng(21))
     # No object: PF-UCLT reduces to Monte Carlo localisation. Start from a wrong, wide prior.
     truth0 = np.array(ds.meta.initial_poses[1])
-    meta = dataclasses.replace(ds.meta, initial_poses={1: tuple(truth0 + [0.4, -0.3, 0.2])},
-                               initial_pose_std=(0.5, 0.5, 0.3))
-    return dataclasses.replace(ds, meta=meta, target_obs=_empty("target_obs.csv"))
+    meta = dataclasses.replace(
+        ds.meta, initial_poses={1: tuple(truth0 + [0.4, -0.3, 0.2])}, initial_pose_std=(0.5, 0.5, 0.3)
+    )
+    return dataclasses.replace(ds, meta=meta, object_obs=_empty("target_obs.csv"))
 
 
 def test_one_robot_no_object_is_mcl_and_converges(one_robot):
     res = run_filter(one_robot, make_settings("pfuclt", 250), seed=3)
     err = robot_errors(one_robot, res.t, res.robots)[1]
-    assert err[0] > 0.2                       # it starts wrong ...
-    late = err[len(err) // 2:]
-    assert np.median(late) < 0.08             # ... and localises on the landmarks
+    assert err[0] > 0.2  # it starts wrong ...
+    late = err[len(err) // 2 :]
+    assert np.median(late) < 0.08  # ... and localises on the landmarks
     assert np.max(late) < 0.3
     # Without landmarks (odometry only) the same filter keeps its initial error.
     blind = dataclasses.replace(one_robot, landmark_obs=_empty("landmark_obs.csv"))
     res_blind = run_filter(blind, make_settings("pfuclt", 250), seed=3)
     err_blind = robot_errors(blind, res_blind.t, res_blind.robots)[1]
-    assert np.median(err_blind[len(err_blind) // 2:]) > 3 * np.median(late)
+    assert np.median(err_blind[len(err_blind) // 2 :]) > 3 * np.median(late)
 
 
 def _meta(n=3, accel=0.0):
     ids = tuple(range(1, n + 1))
-    return DatasetMeta(robots=ids, field=(-6, 6, -4.5, 4.5), odometry_noise={r: (0.01, 0.01, 0.01, 0.01) for r in ids},
-                       initial_poses={r: (float(r), 0.0, 0.0) for r in ids}, initial_pose_std=(0.05, 0.05, 0.02),
-                       initial_target=(0.0, 2.0, 0.2), initial_target_std=(0.05, 0.05, 0.05), target_accel_std=accel)
+    return DatasetMeta(
+        robots=ids,
+        field=(-6, 6, -4.5, 4.5),
+        odometry_noise={r: (0.01, 0.01, 0.01, 0.01) for r in ids},
+        initial_poses={r: (float(r), 0.0, 0.0) for r in ids},
+        initial_pose_std=(0.05, 0.05, 0.02),
+        initial_object=(0.0, 2.0, 0.2),
+        initial_object_std=(0.05, 0.05, 0.05),
+        object_accel_std=accel,
+    )
 
 
 def test_teammate_without_odometry_is_not_moved():
@@ -61,15 +69,24 @@ def test_teammate_without_odometry_is_not_moved():
 def test_nobody_sees_the_object_no_swap(monkeypatch):
     monkeypatch.setattr(flt, "resample", lambda w, rng, method: np.arange(len(w)))
     pf = flt.PFUCLT(_meta(), {0: (3.0, 3.0)}, flt.FilterSettings(particles=50), np.random.default_rng(2))
-    obj = pf.obj.copy()
-    res = pf.step(flt.StepInput(t=0.06, lm_robot=np.array([1]), lm_id=np.array([0]), lm_z=np.array([[1.0, 3.0]]),
-                                lm_cov=np.array([[0.01, 0.01, 0.0]])))
+    before = pf.object_particles.copy()
+    res = pf.step(
+        flt.StepInput(
+            t=0.06,
+            landmark_observer=np.array([1]),
+            landmark_id=np.array([0]),
+            landmark_z=np.array([[1.0, 3.0]]),
+            landmark_cov=np.array([[0.01, 0.01, 0.0]]),
+        )
+    )
     assert res.updated
-    np.testing.assert_array_equal(pf.obj, obj)   # accel 0 and no object step: untouched
+    np.testing.assert_array_equal(pf.object_particles, before)  # accel 0 and no object step: untouched
 
 
 def _seen(t, z=(0.0, 2.5, 0.3)):
-    return flt.StepInput(t=t, tg_robot=np.array([0]), tg_z=np.array([z]), tg_var=np.array([[0.01, 0.01, 0.005]]))
+    return flt.StepInput(
+        t=t, object_observer=np.array([0]), object_z=np.array([z]), object_var=np.array([[0.01, 0.01, 0.005]])
+    )
 
 
 @pytest.mark.parametrize("recovery", ["gaussian", "box"])
@@ -77,11 +94,13 @@ def test_object_recovers_when_seen_again(recovery):
     """After 2 s unseen, an observation far from the object sub-particles pulls them back."""
     settings = flt.FilterSettings(particles=200, recovery=recovery)
     pf = flt.PFUCLT(_meta(), {}, settings, np.random.default_rng(3))
-    res = pf.step(_seen(2.0))               # robot 1 at (1, 0, 0) sees the object at (1, 2.5, 0.3)
-    assert np.linalg.norm(res.target - [1.0, 2.5, 0.3]) < 0.3
-    no_recovery = flt.PFUCLT(_meta(), {}, dataclasses.replace(settings, recovery_fraction=0.0), np.random.default_rng(3))
+    res = pf.step(_seen(2.0))  # robot 1 at (1, 0, 0) sees the object at (1, 2.5, 0.3)
+    assert np.linalg.norm(res.object_position - [1.0, 2.5, 0.3]) < 0.3
+    no_recovery = flt.PFUCLT(
+        _meta(), {}, dataclasses.replace(settings, recovery_fraction=0.0), np.random.default_rng(3)
+    )
     res = no_recovery.step(_seen(2.0))
-    assert np.linalg.norm(res.target - [1.0, 2.5, 0.3]) > 0.8
+    assert np.linalg.norm(res.object_position - [1.0, 2.5, 0.3]) > 0.8
 
 
 def test_no_recovery_redraw_while_tracked(monkeypatch):
@@ -100,8 +119,8 @@ def test_returning_teammate_is_spread():
     pf = flt.PFUCLT(_meta(), {}, settings, np.random.default_rng(5))
     pf.step(flt.StepInput(t=4.0, odometry=[(1, np.array([0.01, 0.0, 0.0]))]))
     spread = pf.robots[:, 1, :2].std(axis=0)
-    assert np.all(spread > 1.0)                              # 0.5 m/s x 4 s, clipped to the field
-    assert np.all(pf.robots[:, 0, :2].std(axis=0) < 0.1)     # robot 0 was not heard from: unchanged
+    assert np.all(spread > 1.0)  # 0.5 m/s x 4 s, clipped to the field
+    assert np.all(pf.robots[:, 0, :2].std(axis=0) < 0.1)  # robot 0 was not heard from: unchanged
 
 
 def test_drops_remove_the_right_rows():
@@ -112,9 +131,9 @@ def test_drops_remove_the_right_rows():
         return int(((table["robot"] == robot) & (table["t"] >= t0) & (table["t"] <= t1)).sum())
 
     assert rows(ds.odometry, 2, 1, 2) > 0 and rows(got.odometry, 2, 1, 2) == 0
-    assert rows(got.landmark_obs, 2, 1, 2) == 0 and rows(got.target_obs, 2, 1, 2) == 0
-    assert rows(got.odometry, 3, 3, 9) == rows(ds.odometry, 3, 3, 9) > 0     # vision loss keeps odometry
-    assert rows(got.target_obs, 3, 3, 9) == 0 and rows(got.landmark_obs, 3, 3, 9) == 0
+    assert rows(got.landmark_obs, 2, 1, 2) == 0 and rows(got.object_obs, 2, 1, 2) == 0
+    assert rows(got.odometry, 3, 3, 9) == rows(ds.odometry, 3, 3, 9) > 0  # vision loss keeps odometry
+    assert rows(got.object_obs, 3, 3, 9) == 0 and rows(got.landmark_obs, 3, 3, 9) == 0
     assert len(got.odometry) == len(ds.odometry) - rows(ds.odometry, 2, 1, 2)
 
 

@@ -7,7 +7,7 @@ import pytest
 from occtrack.pfuclt.baselines.mmgo import MMGOProblem, MMGOSettings, compose_intervals, pose_from_landmarks, run_mmgo
 from occtrack.pfuclt.baselines.mmgo_linalg import block_tridiagonal_dense, solve_block_tridiagonal
 from occtrack.pfuclt.generator import GeneratorSettings, generate
-from occtrack.pfuclt.metrics import robot_errors, target_errors
+from occtrack.pfuclt.metrics import object_errors, robot_errors
 from occtrack.pfuclt.motion import wrap_angle
 from occtrack.pfuclt.runner import Drop, apply_drops
 
@@ -15,8 +15,9 @@ from occtrack.pfuclt.runner import Drop, apply_drops
 @pytest.fixture(scope="module")
 def solved():
     # 3 robots, 15 s, landmarks within 3 m: dead reckoning drifts, landmarks and the object correct it.
-    ds = generate(GeneratorSettings(robots=3, duration=15.0, landmark_range=3.0, target_range=4.0),
-                  np.random.default_rng(31))
+    ds = generate(
+        GeneratorSettings(robots=3, duration=15.0, landmark_range=3.0, target_range=4.0), np.random.default_rng(31)
+    )
     problem = MMGOProblem(ds, MMGOSettings())
     x0 = problem.dead_reckoning()
     sol = problem.solve(x0)
@@ -39,7 +40,7 @@ def test_mmgo_beats_dead_reckoning(solved):
     ds, problem, x0, sol = solved
     dr, mm = _pose_errors(ds, problem, x0), _pose_errors(ds, problem, sol["x"])
     assert np.median(mm) < 0.5 * np.median(dr)
-    assert np.median(mm) < 0.03                 # smoothing over the whole trajectory: cm level
+    assert np.median(mm) < 0.03  # smoothing over the whole trajectory: cm level
     assert sol["cost"] < 0.5 * problem.cost(x0)
 
 
@@ -67,13 +68,22 @@ def test_mmgo_solution_is_first_order_optimal(solved):
 def test_run_mmgo_outputs_every_time_stamp(solved):
     ds, problem, _, _ = solved
     res = run_mmgo(ds, MMGOSettings(stride=3, max_iterations=20))
-    assert res.robots.shape == (len(problem.times), 3, 3) and res.target.shape == (len(problem.times), 3)
+    assert res.robots.shape == (len(problem.times), 3, 3) and res.object_position.shape == (len(problem.times), 3)
     assert res.info["nodes"] < problem.K
     errs = np.concatenate(list(robot_errors(ds, res.t, res.robots).values()))
     assert np.median(errs) < 0.05
-    assert np.median(target_errors(ds, res.t, res.target)) < 0.15
-    for key in ("solve_seconds", "build_seconds", "lm_iterations", "cost", "gradient_norm", "variables",
-                "residuals", "nodes", "stride"):
+    assert np.median(object_errors(ds, res.t, res.object_position)) < 0.15
+    for key in (
+        "solve_seconds",
+        "build_seconds",
+        "lm_iterations",
+        "cost",
+        "gradient_norm",
+        "variables",
+        "residuals",
+        "nodes",
+        "stride",
+    ):
         assert key in res.info
 
 
@@ -92,7 +102,7 @@ def test_compose_intervals_matches_sequential_composition():
     # One increment: its own covariance; covariances are symmetric positive definite.
     np.testing.assert_allclose(C[0], C[0].T)
     assert np.all(np.linalg.eigvalsh(C) > 0)
-    assert C[0][0, 0] > C[1][0, 0] > 0            # three compounded steps are less certain than two
+    assert C[0][0, 0] > C[1][0, 0] > 0  # three compounded steps are less certain than two
 
 
 # ------------------------------------------------------------------ CasADi reference
@@ -107,46 +117,70 @@ class CasadiReference:
 
         f, N, K = problem.factors, problem.N, problem.K
         x = ca.MX.sym("x", problem.n)
-        P = ca.reshape(x[:problem.n_pose], 3, N * K)          # column k*N + n
-        O = ca.reshape(x[problem.n_pose:], 3, K)              # column k
+        P = ca.reshape(x[: problem.n_pose], 3, N * K)  # column k*N + n
+        objects = ca.reshape(x[problem.n_pose :], 3, K)  # column k
         a, b, dd = ca.SX.sym("a", 3), ca.SX.sym("b", 3), ca.SX.sym("d", 3)
         W3 = ca.SX.sym("W", 3, 3)
         c, sn = ca.cos(a[2]), ca.sin(a[2])
-        rel = ca.vertcat(c * (b[0] - a[0]) + sn * (b[1] - a[1]) - dd[0],
-                         -sn * (b[0] - a[0]) + c * (b[1] - a[1]) - dd[1],
-                         ca.atan2(ca.sin(b[2] - a[2] - dd[2]), ca.cos(b[2] - a[2] - dd[2])))
+        rel = ca.vertcat(
+            c * (b[0] - a[0]) + sn * (b[1] - a[1]) - dd[0],
+            -sn * (b[0] - a[0]) + c * (b[1] - a[1]) - dd[1],
+            ca.atan2(ca.sin(b[2] - a[2] - dd[2]), ca.cos(b[2] - a[2] - dd[2])),
+        )
         f_odo = ca.Function("odo", [a, b, dd, ca.vec(W3)], [ca.mtimes(W3, rel)])
         l2, z2, W2 = ca.SX.sym("l", 2), ca.SX.sym("z", 2), ca.SX.sym("W", 2, 2)
         e_lm = z2 - ca.vertcat(c * (l2[0] - a[0]) + sn * (l2[1] - a[1]), -sn * (l2[0] - a[0]) + c * (l2[1] - a[1]))
         f_lm = ca.Function("lm", [a, l2, z2, ca.vec(W2)], [ca.mtimes(W2, e_lm)])
         o3, z3, w3 = ca.SX.sym("o", 3), ca.SX.sym("z", 3), ca.SX.sym("w", 3)
-        e_tg = z3 - ca.vertcat(c * (o3[0] - a[0]) + sn * (o3[1] - a[1]),
-                               -sn * (o3[0] - a[0]) + c * (o3[1] - a[1]), o3[2])
+        e_tg = z3 - ca.vertcat(
+            c * (o3[0] - a[0]) + sn * (o3[1] - a[1]), -sn * (o3[0] - a[0]) + c * (o3[1] - a[1]), o3[2]
+        )
         f_tg = ca.Function("tg", [a, o3, z3, w3], [w3 * e_tg])
 
         def cols(n, k):
             return (np.asarray(k) * N + np.asarray(n)).tolist()
 
         def flat(W):
-            return ca.DM(W.transpose(0, 2, 1).reshape(len(W), -1).T)   # ca.vec is column-major
+            return ca.DM(W.transpose(0, 2, 1).reshape(len(W), -1).T)  # ca.vec is column-major
 
         parts = []
-        if len(f.odo_n):
-            parts.append(ca.vec(f_odo.map(len(f.odo_n))(P[:, cols(f.odo_n, f.odo_k - 1)], P[:, cols(f.odo_n, f.odo_k)],
-                                                        ca.DM(f.odo_D.T), flat(f.odo_W))))
-        if len(f.lm_n):
-            parts.append(ca.vec(f_lm.map(len(f.lm_n))(P[:, cols(f.lm_n, f.lm_k)], ca.DM(f.lm_xy.T),
-                                                      ca.DM(f.lm_z.T), flat(f.lm_W))))
-        if len(f.tg_n):
-            parts.append(ca.vec(f_tg.map(len(f.tg_n))(P[:, cols(f.tg_n, f.tg_k)], O[:, f.tg_k.tolist()],
-                                                      ca.DM(f.tg_z.T), ca.DM(f.tg_w.T))))
+        if len(f.odo_robot):
+            parts.append(
+                ca.vec(
+                    f_odo.map(len(f.odo_robot))(
+                        P[:, cols(f.odo_robot, f.odo_node - 1)],
+                        P[:, cols(f.odo_robot, f.odo_node)],
+                        ca.DM(f.odo_D.T),
+                        flat(f.odo_W),
+                    )
+                )
+            )
+        if len(f.lm_observer):
+            parts.append(
+                ca.vec(
+                    f_lm.map(len(f.lm_observer))(
+                        P[:, cols(f.lm_observer, f.lm_node)], ca.DM(f.lm_xy.T), ca.DM(f.lm_z.T), flat(f.lm_W)
+                    )
+                )
+            )
+        if len(f.object_observer):
+            parts.append(
+                ca.vec(
+                    f_tg.map(len(f.object_observer))(
+                        P[:, cols(f.object_observer, f.object_node)],
+                        objects[:, f.object_node.tolist()],
+                        ca.DM(f.object_z.T),
+                        ca.DM(f.object_w.T),
+                    )
+                )
+            )
         if K > 1:
-            parts.append(ca.vec((O[:, 1:] - O[:, :-1]) * ca.repmat(ca.DM(f.rw_w).T, 3, 1)))
+            parts.append(ca.vec((objects[:, 1:] - objects[:, :-1]) * ca.repmat(ca.DM(f.rw_w).T, 3, 1)))
         pstd = f.pose_std
         prior_p = (P[:, :N] - ca.DM(f.pose0.T)) / ca.repmat(ca.DM(pstd), 1, N)
         prior_p[2, :] = ca.atan2(ca.sin(prior_p[2, :] * pstd[2]), ca.cos(prior_p[2, :] * pstd[2])) / pstd[2]
         parts.append(ca.vec(prior_p))
-        parts.append((O[:, 0] - ca.DM(f.target0)) / ca.DM(f.target_std))
+        parts.append((objects[:, 0] - ca.DM(f.object0)) / ca.DM(f.object_std))
         r = ca.vertcat(*parts)
         J = ca.jacobian(r, x)
         self.m = r.shape[0]
@@ -178,14 +212,15 @@ class CasadiReference:
                 lam *= 5.0
                 if lam > 1e12:
                     break
-        x[2:problem.n_pose:3] = wrap_angle(x[2:problem.n_pose:3])
+        x[2 : problem.n_pose : 3] = wrap_angle(x[2 : problem.n_pose : 3])
         return {"x": x, "cost": cost, "iterations": it}
 
 
 def _small(stride=1, drop=False, seed=5):
     """3 robots, 8 s; with ``drop`` robot 2's data (odometry included) is missing over 3-5 s."""
-    ds = generate(GeneratorSettings(robots=3, duration=8.0, landmark_range=3.0, target_range=4.0),
-                  np.random.default_rng(seed))
+    ds = generate(
+        GeneratorSettings(robots=3, duration=8.0, landmark_range=3.0, target_range=4.0), np.random.default_rng(seed)
+    )
     if drop:
         ds = apply_drops(ds, [Drop("comm", 2, 3.0, 5.0)])
     return MMGOProblem(ds, MMGOSettings(stride=stride))
@@ -204,8 +239,8 @@ def test_missing_odometry_case_has_zero_motion_factors():
     problem = _small(**CASES["stride2-missing-odometry"])
     f = problem.factors
     composed = len(problem.dead_reckoning_increments[0])
-    assert len(f.odo_n) > composed                      # the zero-motion factors come after
-    assert np.all(f.odo_D[composed:] == 0) and np.all(f.odo_n[composed:] == 1)
+    assert len(f.odo_robot) > composed  # the zero-motion factors come after
+    assert np.all(f.odo_D[composed:] == 0) and np.all(f.odo_robot[composed:] == 1)
 
 
 def test_pose_from_landmarks_recovers_an_exact_pose():
@@ -223,7 +258,9 @@ def test_pose_from_landmarks_recovers_an_exact_pose():
 def test_start_point_is_reanchored_after_an_odometry_gap():
     """Robot 2 loses 6 s of data: plain dead reckoning restarts it where it stopped; the start
     point re-anchors it on its landmarks after the gap, and LM then needs fewer iterations."""
-    ds = generate(GeneratorSettings(robots=3, duration=12.0, landmark_range=3.0, target_range=4.0), np.random.default_rng(5))
+    ds = generate(
+        GeneratorSettings(robots=3, duration=12.0, landmark_range=3.0, target_range=4.0), np.random.default_rng(5)
+    )
     problem = MMGOProblem(apply_drops(ds, [Drop("comm", 2, 3.0, 9.0)]), MMGOSettings())
     x0 = problem.dead_reckoning()
     errors = _pose_errors(ds, problem, x0).reshape(3, problem.K)[1]
@@ -277,10 +314,11 @@ def test_gradient_and_normal_matrix_match_casadi(case):
         g_ref = np.asarray(g_ref).ravel()
         assert cost == pytest.approx(float(c_ref), rel=1e-9)
         np.testing.assert_allclose(g.ravel(), g_ref[perm], rtol=1e-9, atol=1e-9 * np.max(np.abs(g_ref)))
-        A = block_tridiagonal_dense(D, U)                  # zero outside the block tridiagonal
+        A = block_tridiagonal_dense(D, U)  # zero outside the block tridiagonal
         np.testing.assert_allclose(A, A_ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(A_ref)))
-        np.testing.assert_allclose(problem.gradient(x), 2 * np.asarray(ref.linear(x)[2]).ravel(),
-                                   rtol=1e-9, atol=1e-9 * np.max(np.abs(g_ref)))
+        np.testing.assert_allclose(
+            problem.gradient(x), 2 * np.asarray(ref.linear(x)[2]).ravel(), rtol=1e-9, atol=1e-9 * np.max(np.abs(g_ref))
+        )
 
 
 @pytest.mark.parametrize("K,b", [(1, 4), (2, 3), (7, 5), (16, 6), (33, 15)])
@@ -309,4 +347,3 @@ def test_lm_solution_matches_casadi(case):
     np.testing.assert_allclose(pn[..., :2], po[..., :2], atol=1e-6)
     np.testing.assert_allclose(on, oo, atol=1e-6)
     assert np.max(np.abs(wrap_angle(pn[..., 2] - po[..., 2]))) < 1e-6
-

@@ -65,23 +65,41 @@ def test_filter_step_creates_and_destroys_no_sub_particle(monkeypatch):
     from occtrack.pfuclt.dataset import DatasetMeta
 
     monkeypatch.setattr(flt, "resample", lambda w, rng, method: np.arange(len(w)))
-    meta = DatasetMeta(robots=(1, 2, 3), field=(-6, 6, -4.5, 4.5),
-                       odometry_noise={r: (0.01, 0.01, 0.01, 0.01) for r in (1, 2, 3)},
-                       initial_poses={1: (0, 0, 0), 2: (1, 1, 1), 3: (-1, 2, -2)}, initial_pose_std=(0.5, 0.5, 0.3),
-                       initial_target=(0.5, 0.5, 0.2), initial_target_std=(0.5, 0.5, 0.2), target_accel_std=0.0)
+    meta = DatasetMeta(
+        robots=(1, 2, 3),
+        field=(-6, 6, -4.5, 4.5),
+        odometry_noise={r: (0.01, 0.01, 0.01, 0.01) for r in (1, 2, 3)},
+        initial_poses={1: (0, 0, 0), 2: (1, 1, 1), 3: (-1, 2, -2)},
+        initial_pose_std=(0.5, 0.5, 0.3),
+        initial_object=(0.5, 0.5, 0.2),
+        initial_object_std=(0.5, 0.5, 0.2),
+        object_accel_std=0.0,
+    )
     pf = flt.PFUCLT(meta, {7: (2.0, 0.0), 8: (0.0, 3.0)}, flt.FilterSettings(particles=80), np.random.default_rng(4))
-    before_r, before_o = pf.robots.copy(), pf.obj.copy()
-    inp = flt.StepInput(t=0.1, lm_robot=np.array([0, 0, 1]), lm_id=np.array([7, 8, 7]),
-                        lm_z=np.array([[2.0, 0.0], [0.0, 3.0], [1.0, -1.0]]), lm_cov=np.tile([0.04, 0.04, 0.0], (3, 1)),
-                        tg_robot=np.array([0, 2]), tg_z=np.array([[0.5, 0.5, 0.2], [1.5, -1.5, 0.2]]),
-                        tg_var=np.full((2, 3), 0.05))
+    before_r, before_o = pf.robots.copy(), pf.object_particles.copy()
+    inp = flt.StepInput(
+        t=0.1,
+        landmark_observer=np.array([0, 0, 1]),
+        landmark_id=np.array([7, 8, 7]),
+        landmark_z=np.array([[2.0, 0.0], [0.0, 3.0], [1.0, -1.0]]),
+        landmark_cov=np.tile([0.04, 0.04, 0.0], (3, 1)),
+        object_observer=np.array([0, 2]),
+        object_z=np.array([[0.5, 0.5, 0.2], [1.5, -1.5, 0.2]]),
+        object_var=np.full((2, 3), 0.05),
+    )
     res = pf.step(inp)
     assert res.updated
     for n in range(3):
         np.testing.assert_array_equal(_rows_as_set(pf.robots[:, n]), _rows_as_set(before_r[:, n]))
-    np.testing.assert_array_equal(_rows_as_set(pf.obj), _rows_as_set(before_o))
+    np.testing.assert_array_equal(_rows_as_set(pf.object_particles), _rows_as_set(before_o))
     # Robots 1 and 2 saw landmarks: their columns are now sorted by their own landmark weights.
-    lw = landmark_loglik(pf.robots, inp.lm_robot, np.array([[2.0, 0.0], [0.0, 3.0], [2.0, 0.0]]), inp.lm_z, inp.lm_cov)
+    lw = landmark_loglik(
+        pf.robots,
+        inp.landmark_observer,
+        np.array([[2.0, 0.0], [0.0, 3.0], [2.0, 0.0]]),
+        inp.landmark_z,
+        inp.landmark_cov,
+    )
     assert np.all(np.diff(lw[:, 0]) <= 1e-12) and np.all(np.diff(lw[:, 1]) <= 1e-12)
 
 
@@ -101,8 +119,8 @@ def test_greedy_swap_reaches_the_appendix_optimum(M):
     """When the object likelihood does not depend on the robot rows, lines 19-21 sort the object
     sub-particles descending, and with descending robot weights the SOP of Eq. 15 is maximal."""
     rng = np.random.default_rng(20 + M)
-    a = np.sort(rng.exponential(size=M))[::-1]          # sorted robot weights (lines 16-18)
-    b = rng.exponential(size=M)                          # object likelihoods, unsorted
+    a = np.sort(rng.exponential(size=M))[::-1]  # sorted robot weights (lines 16-18)
+    b = rng.exponential(size=M)  # object likelihoods, unsorted
     perm = greedy_swap(np.tile(np.log(b), (M, 1)))
     assert np.all(np.diff(b[perm]) <= 0)
     brute = max(float(a @ b[list(p)]) for p in itertools.permutations(range(M)))
@@ -181,8 +199,14 @@ def test_object_matrix_equals_direct_broadcast():
         p = robots[:, n]
         d = obj[None, :, :2] - p[:, None, :2]
         c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
-        e = np.stack([z[j, 0] - (c * d[..., 0] + s * d[..., 1]), z[j, 1] - (-s * d[..., 0] + c * d[..., 1]),
-                      z[j, 2] - np.broadcast_to(obj[None, :, 2], (M, M))], axis=-1)
+        e = np.stack(
+            [
+                z[j, 0] - (c * d[..., 0] + s * d[..., 1]),
+                z[j, 1] - (-s * d[..., 0] + c * d[..., 1]),
+                z[j, 2] - np.broadcast_to(obj[None, :, 2], (M, M)),
+            ],
+            axis=-1,
+        )
         direct += -0.5 * (e**2 / var[j]).sum(-1)
     np.testing.assert_allclose(object_loglik_matrix(robots, obj, idx, z, var), direct, rtol=1e-9, atol=1e-7)
 

@@ -19,32 +19,32 @@ SETTLE_S = 6.0
 def _errors(ds, drop, **options):
     res = run_method(apply_drops(ds, [drop]), "pfuclt", 0, particles=250, filter_options=options)
     tr = ds.truth_robots
-    rows = tr["robot"] == drop.robot
+    rows = tr["robot"] == drop.robot_id
     x = np.interp(res.t, tr["t"][rows], tr["x"][rows])
     y = np.interp(res.t, tr["t"][rows], tr["y"][rows])
-    n = list(ds.meta.robots).index(drop.robot)
+    n = list(ds.meta.robots).index(drop.robot_id)
     return res.t, np.hypot(res.robots[:, n, 0] - x, res.robots[:, n, 1] - y)
 
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_temporary_comm_failure_relocalises(seed):
     ds = generate(GeneratorSettings(robots=4, duration=24.0), np.random.default_rng(seed))
-    drop = Drop.parse("comm", "2:8-12")                 # `estimate --drop-comm 2:8-12`, 4 s unheard
+    drop = Drop.parse("comm", "2:8-12")  # `estimate --drop-comm 2:8-12`, 4 s unheard
     t, err = _errors(ds, drop)
     late = t >= drop.t1 + SETTLE_S
-    assert err[(t > drop.t1 - 0.5) & (t <= drop.t1)].mean() > 0.2      # it was lost when it came back
+    assert err[(t > drop.t1 - 0.5) & (t <= drop.t1)].mean() > 0.2  # it was lost when it came back
     assert np.median(err[late]) < BOUND_M
     assert err[late].max() < 0.2
     if seed == 0:
         t, err = _errors(ds, drop, robot_recovery="none")
-        assert np.median(err[t >= drop.t1 + SETTLE_S]) > 0.3          # the defect this guards against
+        assert np.median(err[t >= drop.t1 + SETTLE_S]) > 0.3  # the defect this guards against
 
 
 def test_temporary_vision_failure_relocalises():
     # Noisier odometry (rotation alphas x4 in std) so that 6 s of dead reckoning loses the robot.
     gs = GeneratorSettings(robots=4, duration=24.0, odometry_alphas=(0.06**2, 0.4**2, 0.5**2, 0.001**2))
     ds = generate(gs, np.random.default_rng(0))
-    drop = Drop.parse("vision", "2:8-14")               # `estimate --drop-vision 2:8-14`
+    drop = Drop.parse("vision", "2:8-14")  # `estimate --drop-vision 2:8-14`
     t, err = _errors(ds, drop)
     late = t >= drop.t1 + SETTLE_S
     assert err[(t > drop.t1 - 0.5) & (t <= drop.t1)].mean() > 0.2
@@ -58,17 +58,17 @@ def test_reset_poses_explain_the_observations():
     truth = np.array([1.0, -0.5, 0.7])
     lm = np.array([[3.0, 1.0], [-1.0, 2.0]])
     c, s = np.cos(truth[2]), np.sin(truth[2])
-    z = (lm - truth[:2]) @ np.array([[c, -s], [s, c]])          # R^T (l - p), row-wise
+    z = (lm - truth[:2]) @ np.array([[c, -s], [s, c]])  # R^T (l - p), row-wise
     cov = np.tile([1e-4, 1e-4, 0.0], (2, 1))
     far = np.tile([-4.0, 3.0, -2.0], (100, 1))
     two = relocalise.reset_poses(far, lm, z, cov, 0.05, rng)
-    assert np.abs(two - truth).max() < 0.05                      # two landmarks fix the pose
+    assert np.abs(two - truth).max() < 0.05  # two landmarks fix the pose
     one = relocalise.reset_poses(far + [0, 0, 2.7], lm[:1], z[:1], cov[:1], 0.0, rng)
     np.testing.assert_allclose(one[:, 2], truth[2], atol=1e-12)  # own heading kept ...
-    np.testing.assert_allclose(one[:, :2], np.tile(truth[:2], (100, 1)), atol=0.05)   # ... landmark placed
+    np.testing.assert_allclose(one[:, :2], np.tile(truth[:2], (100, 1)), atol=0.05)  # ... landmark placed
 
 
 def test_lost_robots_threshold():
-    logw = np.array([[-1.0, -30.0, 0.0], [-2.0, -40.0, 0.0]])   # robot 1's best: Mahalanobis^2 60 over 2 obs
+    logw = np.array([[-1.0, -30.0, 0.0], [-2.0, -40.0, 0.0]])  # robot 1's best: Mahalanobis^2 60 over 2 obs
     assert relocalise.lost_robots(logw, np.array([0, 1, 1]), 13.8).tolist() == [1]
     assert relocalise.lost_robots(logw, np.array([0, 1, 1]), 31.0).tolist() == []

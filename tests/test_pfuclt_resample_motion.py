@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from occtrack.pfuclt.motion import (compose, decompose, noisy_increment, odometry_std, random_acceleration,
-                                    sample_odometry, VelocityRegressor)
+from occtrack.pfuclt.motion import (
+    VelocityRegressor,
+    compose,
+    decompose,
+    noisy_increment,
+    odometry_std,
+    random_acceleration,
+    sample_odometry,
+)
 from occtrack.pfuclt.resample import low_variance, multinomial, resample
 
 WEIGHTS = np.array([0.31, 0.002, 0.15, 0.0, 0.2, 0.05, 0.188, 0.1])
@@ -63,12 +70,21 @@ def test_odometry_noise_matches_closed_form(model):
     rot1, trans, rot2 = decompose(d)
     draws = noisy_increment(d, a, model, rng, size=(40000,))[:, 0, :]
     if model == "variance":
-        ref = np.sqrt([a[0, 0] * rot1[0]**2 + a[0, 1] * trans[0]**2,
-                       a[0, 2] * trans[0]**2 + a[0, 3] * (rot1[0]**2 + rot2[0]**2),
-                       a[0, 0] * rot2[0]**2 + a[0, 1] * trans[0]**2])
+        ref = np.sqrt(
+            [
+                a[0, 0] * rot1[0] ** 2 + a[0, 1] * trans[0] ** 2,
+                a[0, 2] * trans[0] ** 2 + a[0, 3] * (rot1[0] ** 2 + rot2[0] ** 2),
+                a[0, 0] * rot2[0] ** 2 + a[0, 1] * trans[0] ** 2,
+            ]
+        )
     else:
-        ref = np.array([a[0, 0] * abs(rot1[0]) + a[0, 1] * trans[0], a[0, 2] * trans[0] + a[0, 3] * abs(rot1[0] + rot2[0]),
-                        a[0, 0] * abs(rot2[0]) + a[0, 1] * trans[0]])
+        ref = np.array(
+            [
+                a[0, 0] * abs(rot1[0]) + a[0, 1] * trans[0],
+                a[0, 2] * trans[0] + a[0, 3] * abs(rot1[0] + rot2[0]),
+                a[0, 0] * abs(rot2[0]) + a[0, 1] * trans[0],
+            ]
+        )
     np.testing.assert_allclose(np.column_stack(odometry_std(rot1, trans, rot2, a, model))[0], ref, rtol=1e-12)
     np.testing.assert_allclose(draws.mean(axis=0), [rot1[0], trans[0], rot2[0]], atol=4 * ref.max() / np.sqrt(40000))
     np.testing.assert_allclose(draws.std(axis=0), ref, rtol=0.03)

@@ -41,7 +41,9 @@ def test_readme_lists_every_summary_key(tmp_path):
     from occtrack.cli import main
 
     out = tmp_path / "sim"
-    assert main(["simulate", "figure8", "--method", "hover", "--steps", "3", "--quiet", "--plot", "--out", str(out)]) == 0
+    assert (
+        main(["simulate", "figure8", "--method", "hover", "--steps", "3", "--quiet", "--plot", "--out", str(out)]) == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     section = (ROOT / "README.md").read_text().split("* `summary.json`:", 1)[1].split("* `run_<seed>.csv`", 1)[0]
     keys = set(summary) | {key for run in summary["runs"] for key in run}

@@ -20,7 +20,9 @@ from occtrack.sim.trajectories import target_positions
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.parametrize("name, kind", [("figure8", Figure8Trajectory), ("spiral", SpiralTrajectory), ("random_walk", RandomWalkTrajectory)])
+@pytest.mark.parametrize(
+    "name, kind", [("figure8", Figure8Trajectory), ("spiral", SpiralTrajectory), ("random_walk", RandomWalkTrajectory)]
+)
 def test_shipped_scenarios_load_with_the_papers_setup(name, kind):
     scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
     assert scenario.name == name
@@ -57,7 +59,10 @@ def test_every_key_of_the_shipped_files_is_documented():
         ({"steps": 0}, "steps"),
         ({"global_camera": {"position": [0, 0]}}, "global_camera.position"),
         ({"quadrotors": {"count": 2, "initial_positions": [[0, 0, 1]]}}, "quadrotors.initial_positions"),
-        ({"quadrotors": {"initial_positions": [[0, 0, "a"], [0, 0, 1], [0, 0, 2]]}}, "quadrotors.initial_positions[0][2]"),
+        (
+            {"quadrotors": {"initial_positions": [[0, 0, "a"], [0, 0, 1], [0, 0, 2]]}},
+            "quadrotors.initial_positions[0][2]",
+        ),
         ({"trajectory": {"kind": "circle"}}, "trajectory.kind"),
         ({"trajectory": {"kind": "spiral", "step_length": 0.1}}, "trajectory.step_length"),
         ({"planner": {"horizon": 0}}, "planner.horizon"),
@@ -131,7 +136,11 @@ def test_waypoints_from_a_csv_file_next_to_the_scenario(tmp_path):
 
 @pytest.mark.parametrize(
     "points, key",
-    [([[1.0, 0, 0], [0.5, 1, 1]], "trajectory.points"), ([], "trajectory.points"), ([[-1.0, 0, 0]], "trajectory.points")],
+    [
+        ([[1.0, 0, 0], [0.5, 1, 1]], "trajectory.points"),
+        ([], "trajectory.points"),
+        ([[-1.0, 0, 0]], "trajectory.points"),
+    ],
 )
 def test_bad_waypoints_are_rejected(points, key):
     with pytest.raises(InputError) as info:
@@ -143,6 +152,9 @@ def test_a_user_path_runs_in_closed_loop(tmp_path):
     from occtrack.cli import main
 
     scenario = tmp_path / "square.toml"
-    scenario.write_text('name = "square"\nsteps = 12\n[trajectory]\nkind = "waypoints"\nrepeat = true\npoints = [[0, 0, 0], [2, 0.8, 0], [4, 0.8, 0.8], [6, 0, 0.8], [8, 0, 0]]\n')
+    scenario.write_text(
+        'name = "square"\nsteps = 12\n[trajectory]\nkind = "waypoints"\nrepeat = true\npoints = [[0, 0, 0], '
+        "[2, 0.8, 0], [4, 0.8, 0.8], [6, 0, 0.8], [8, 0, 0]]\n"
+    )
     assert main(["simulate", str(scenario), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     assert (tmp_path / "out" / "run_0.csv").exists()

@@ -31,7 +31,11 @@ def start_service(*extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     process = subprocess.Popen(
         [sys.executable, "-m", "occtrack", "serve", "planner", "--listen", endpoint, *extra],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     line = read_line(process, 30.0)
     if not line or "planner service" not in line:
@@ -84,7 +88,11 @@ def test_unsafe_listen_endpoint_is_refused():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     result = subprocess.run(
         [sys.executable, "-m", "occtrack", "serve", "planner", "--listen", "tcp/0.0.0.0:7447"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=30,
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert result.returncode == 2
     assert "non-loopback endpoint 'tcp/0.0.0.0:7447'" in result.stderr
@@ -102,9 +110,28 @@ def test_estimator_subprocess_serves_and_stops(tmp_path):
     endpoint = loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     process = subprocess.Popen(
-        [sys.executable, "-m", "occtrack", "serve", "estimator", "--team", "t", "--robot", "1", "--map", str(folder / "landmarks.csv"),
-         "--particles", "50", "--listen", endpoint],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "occtrack",
+            "serve",
+            "estimator",
+            "--team",
+            "t",
+            "--robot",
+            "1",
+            "--map",
+            str(folder / "landmarks.csv"),
+            "--particles",
+            "50",
+            "--listen",
+            endpoint,
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         line = read_line(process, 30.0)
@@ -168,16 +195,27 @@ def test_router_subprocess_forwards_between_clients_and_stops_on_signal():
 
     endpoint = loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    process = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "router", "--listen", endpoint],
-                               cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "occtrack", "serve", "router", "--listen", endpoint],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = read_line(process, 30.0)
-        assert line and "occtrack router: listening on " + endpoint in line, (line, process.stderr.read() if process.poll() is not None else "")
+        assert line and "occtrack router: listening on " + endpoint in line, (
+            line,
+            process.stderr.read() if process.poll() is not None else "",
+        )
         client = ZenohSettings(mode="client", listen=(), connect=(endpoint,))
         got = threading.Event()
         received = []
         with open_session(client) as listener, open_session(client) as talker:
-            subscriber = listener.declare_subscriber("occtrack/test/hello", lambda sample: (received.append(sample.payload.to_bytes()), got.set()))
+            subscriber = listener.declare_subscriber(
+                "occtrack/test/hello", lambda sample: (received.append(sample.payload.to_bytes()), got.set())
+            )
             publisher = talker.declare_publisher("occtrack/test/hello")
             deadline = time.monotonic() + 5.0
             while not publisher.matching_status.matching and time.monotonic() < deadline:
@@ -198,13 +236,25 @@ def test_planner_in_client_mode_serves_through_a_router():
     and a PlannerClient that only knows the router's endpoint."""
     router_endpoint = loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    router = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "router", "--listen", router_endpoint],
-                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    router = subprocess.Popen(
+        [sys.executable, "-m", "occtrack", "serve", "router", "--listen", router_endpoint],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     planner = None
     try:
         assert "occtrack router: listening on " + router_endpoint in (read_line(router, 30.0) or "")
-        planner = subprocess.Popen([sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client", "--connect", router_endpoint],
-                                   cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        planner = subprocess.Popen(
+            [sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client", "--connect", router_endpoint],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         line = read_line(planner, 30.0) or ""
         assert "listening on nothing, connected to " + router_endpoint in line, (line, planner.poll())
         mean, cov = sample_belief(3)
@@ -221,6 +271,12 @@ def test_planner_in_client_mode_serves_through_a_router():
 
 
 def test_mode_client_without_connect_is_refused():
-    result = subprocess.run([sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client"], cwd=ROOT,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client"],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "--mode client: needs --connect" in result.stderr, result.stderr

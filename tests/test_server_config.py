@@ -41,11 +41,21 @@ def test_listen_and_connect_overrides():
     assert get(client, "listen/endpoints") == [] and get(client, "connect/endpoints") == ["tcp/127.0.0.1:9003"]
 
 
-@pytest.mark.parametrize("endpoint, loopback", [
-    ("tcp/127.0.0.1:7447", True), ("tcp/127.3.2.1:7447", True), ("tcp/[::1]:7447", True),
-    ("tls/localhost:7447", True), ("udp/127.0.0.1:7447#iface=lo", True), ("unixsock-stream//tmp/z.sock", True),
-    ("tcp/0.0.0.0:7447", False), ("tcp/[::]:7447", False), ("tcp/192.168.1.2:7447", False), ("tcp/example.com:7447", False),
-])
+@pytest.mark.parametrize(
+    "endpoint, loopback",
+    [
+        ("tcp/127.0.0.1:7447", True),
+        ("tcp/127.3.2.1:7447", True),
+        ("tcp/[::1]:7447", True),
+        ("tls/localhost:7447", True),
+        ("udp/127.0.0.1:7447#iface=lo", True),
+        ("unixsock-stream//tmp/z.sock", True),
+        ("tcp/0.0.0.0:7447", False),
+        ("tcp/[::]:7447", False),
+        ("tcp/192.168.1.2:7447", False),
+        ("tcp/example.com:7447", False),
+    ],
+)
 def test_loopback_detection(endpoint, loopback):
     assert is_loopback_endpoint(endpoint) is loopback
 
@@ -57,8 +67,10 @@ def test_unsafe_cli_endpoint_is_refused():
 
 def test_config_file_replaces_defaults(tmp_path):
     path = tmp_path / "z.json5"
-    path.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9100"] }, // comment\n'
-                    '  scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }')
+    path.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9100"] }, // comment\n'
+        "  scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }"
+    )
     config = build_config(service_settings(path))
     assert get(config, "mode") == "client"
     assert get(config, "connect/endpoints") == ["tcp/127.0.0.1:9100"]
@@ -75,7 +87,9 @@ def test_config_file_with_scouting_left_on_is_refused(tmp_path):
 
 def test_config_file_can_allow_the_network_explicitly(tmp_path):
     path = tmp_path / "z.json5"
-    path.write_text('{ mode: "peer", listen: { endpoints: ["tcp/0.0.0.0:7447"] }, metadata: { occtrack: { allow_network: true } } }')
+    path.write_text(
+        '{ mode: "peer", listen: { endpoints: ["tcp/0.0.0.0:7447"] }, metadata: { occtrack: { allow_network: true } } }'
+    )
     config = build_config(service_settings(path))  # checked, not opened
     assert "tcp/0.0.0.0:7447" in get(config, "listen/endpoints")
 

@@ -52,7 +52,7 @@ def check_same(estimates, result, robot):
     # Same seed, same rows in the same order, doubles carried exactly by JSON: the particle
     # filter draws the same numbers, so the runs agree to rounding (1e-9 m allows for BLAS).
     np.testing.assert_allclose(np.array([e.poses for e in estimates]), result.robots, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.array([e.target for e in estimates]), result.target, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([e.target for e in estimates]), result.object_position, rtol=0, atol=1e-9)
     assert [e.updated for e in estimates] == result.updated.tolist()
     last = estimates[-1]
     assert last.robot == robot and np.allclose(last.pose, result.robots[-1][list(last.robot_ids).index(robot)])
@@ -78,7 +78,10 @@ def test_lost_teammate_is_missing_messages(dataset):
 
 def test_bad_robot_messages_are_refused(dataset):
     with pytest.raises(SchemaError) as info:
-        decode_robot_message("target", b'{"version": 1, "t": 0.1, "robot": 1, "x": 0, "y": 0, "z": 0, "var_x": 0, "var_y": 1, "var_z": 1}')
+        decode_robot_message(
+            "target",
+            b'{"version": 1, "t": 0.1, "robot": 1, "x": 0, "y": 0, "z": 0, "var_x": 0, "var_y": 1, "var_z": 1}',
+        )
     assert info.value.code == "out_of_range"
     with estimator(dataset, robot=1) as (service, endpoint):
         with EstimatorClient("est", 1, endpoint) as client, RobotPublisher("est", 9, endpoint) as stranger:

@@ -7,10 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-
 from server.client import PlannerClient, ServiceTimeout
-from server.planner_service import PlannerService
 from server.config import service_settings
+from server.planner_service import PlannerService
 from server.schema import PlanRequest
 from server.testing import loopback_endpoint, reap, running_service, sample_belief
 
@@ -24,7 +23,11 @@ from server.measurements import measurement_message
 from server.schema import PlanRequest
 from server.testing import sample_belief
 mean, cov = sample_belief(3)
-with PlannerClient("doomed", sys.argv[1], connect_timeout=10.0) as client, client.stream() as beliefs, client.measurement_stream() as meas:
+with (
+    PlannerClient("doomed", sys.argv[1], connect_timeout=10.0) as client,
+    client.stream() as beliefs,
+    client.measurement_stream() as meas,
+):
     assert beliefs.wait_ready(10.0) and meas.wait_ready(10.0)
     print("streaming", flush=True)
     k = 0
@@ -39,7 +42,14 @@ with PlannerClient("doomed", sys.argv[1], connect_timeout=10.0) as client, clien
 def test_client_killed_mid_stream_does_not_disturb_the_service():
     with running_service() as (svc, endpoint):
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-        child = subprocess.Popen([sys.executable, "-c", STREAMER, endpoint], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        child = subprocess.Popen(
+            [sys.executable, "-c", STREAMER, endpoint],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             deadline = time.monotonic() + 30.0
             while svc.stats.cmds < 20 and time.monotonic() < deadline and child.poll() is None:
@@ -52,7 +62,9 @@ def test_client_killed_mid_stream_does_not_disturb_the_service():
         mean, cov = sample_belief(3)
         with PlannerClient("survivor", endpoint) as client:
             for i in range(5):
-                assert client.plan(PlanRequest.from_belief(mean, cov, float(i), method="chain"), timeout=5.0).t == float(i)
+                assert client.plan(
+                    PlanRequest.from_belief(mean, cov, float(i), method="chain"), timeout=5.0
+                ).t == float(i)
         assert "doomed" in svc.teams()  # released later by the idle timer, not by the crash
         assert "internal" not in svc.stats.errors and svc.stats.measurements_fused >= 1
 
@@ -63,7 +75,10 @@ def test_service_restarted_while_client_streams_recovers_and_reports():
     statuses = []
     service = PlannerService(service_settings(None, [endpoint])).start()
     try:
-        with PlannerClient("team1", endpoint, on_status=lambda event, message: statuses.append(event)) as client, client.stream(keep=10) as stream:
+        with (
+            PlannerClient("team1", endpoint, on_status=lambda event, message: statuses.append(event)) as client,
+            client.stream(keep=10) as stream,
+        ):
             assert stream.wait_ready(5.0)
             k = 0
 

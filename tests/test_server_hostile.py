@@ -21,7 +21,14 @@ from hypothesis import strategies as st
 from occtrack.models import TeamModel
 from server.client import PlannerClient
 from server.planner_service import ServiceSettings
-from server.schema import ERROR_CODES, PlanRequest, SchemaError, decode_error_reply, decode_plan_reply, decode_plan_request
+from server.schema import (
+    ERROR_CODES,
+    PlanRequest,
+    SchemaError,
+    decode_error_reply,
+    decode_plan_reply,
+    decode_plan_request,
+)
 from server.testing import running_service, sample_belief, wait_for
 from solvers import PLANNERS, make_planner
 
@@ -48,14 +55,20 @@ def expected_u(request):
 def valid_objects(draw):
     n = draw(st.integers(1, 4))
     mean, cov = sample_belief(n, draw(st.integers(0, 1000)))
-    obj = PlanRequest.from_belief(mean, cov, draw(st.floats(-100, 100)), method=draw(st.sampled_from(["chain", "hover"]))).to_object()
+    obj = PlanRequest.from_belief(
+        mean, cov, draw(st.floats(-100, 100)), method=draw(st.sampled_from(["chain", "hover"]))
+    ).to_object()
     if draw(st.booleans()):
         obj["horizon"] = draw(st.integers(1, 5))
     return obj
 
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**30), 10**30)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=20),
     lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
     max_leaves=20,
 )
@@ -64,7 +77,25 @@ json_values = st.recursive(
 @st.composite
 def hostile(draw):
     """(payload bytes, expected error code or None to use the schema's verdict, key team)."""
-    kind = draw(st.sampled_from(["bytes", "json", "drop", "add", "replace", "nan", "asym", "indefinite", "huge", "method", "version", "rows", "key"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "bytes",
+                "json",
+                "drop",
+                "add",
+                "replace",
+                "nan",
+                "asym",
+                "indefinite",
+                "huge",
+                "method",
+                "version",
+                "rows",
+                "key",
+            ]
+        )
+    )
     if kind == "bytes":
         return draw(st.binary(max_size=500)), None, "fuzz"
     if kind == "json":
@@ -78,11 +109,19 @@ def hostile(draw):
         obj[name] = draw(json_values)
         return json.dumps(obj).encode(), "unknown_field", "fuzz"
     if kind == "replace":
-        obj[draw(st.sampled_from(["t", "quads", "target", "cov", "horizon", "deadline_ms", "method", "scenario"]))] = draw(json_values)
+        obj[draw(st.sampled_from(["t", "quads", "target", "cov", "horizon", "deadline_ms", "method", "scenario"]))] = (
+            draw(json_values)
+        )
         return json.dumps(obj).encode(), None, "fuzz"
     if kind == "nan":
         obj["target"][draw(st.integers(0, 3))] = "__X__"
-        return json.dumps(obj).replace('"__X__"', draw(st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999"]))).encode(), "not_finite", "fuzz"
+        return (
+            json.dumps(obj)
+            .replace('"__X__"', draw(st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999"])))
+            .encode(),
+            "not_finite",
+            "fuzz",
+        )
     if kind == "asym":
         dim = len(obj["cov"])
         i, j = draw(st.integers(0, dim - 1)), draw(st.integers(0, dim - 1))
@@ -143,8 +182,17 @@ valid_messages = valid_objects().map(lambda obj: ("valid", json.dumps(obj).encod
 messages = st.one_of(valid_messages, hostile_messages)
 
 
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(batch=st.tuples(hostile_messages, valid_messages, hostile_messages, st.lists(messages, max_size=2)).map(lambda b: [*b[:3], *b[3]]))
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(
+    batch=st.tuples(hostile_messages, valid_messages, hostile_messages, st.lists(messages, max_size=2)).map(
+        lambda b: [*b[:3], *b[3]]
+    )
+)
 def test_hostile_requests_interleaved_with_valid_ones(client, batch):
     for kind, item in batch:
         SENT[kind] += 1
@@ -177,7 +225,11 @@ def test_a_thousand_hostile_requests_were_sent():
 def streams():
     """A second service for the pub/sub keys: a belief stream and a measurement stream."""
     with running_service(ServiceSettings(max_payload_bytes=LIMIT)) as (svc, endpoint):
-        with PlannerClient("fuzzs", endpoint) as client, client.stream(keep=100) as beliefs, client.measurement_stream() as measurements:
+        with (
+            PlannerClient("fuzzs", endpoint) as client,
+            client.stream(keep=100) as beliefs,
+            client.measurement_stream() as measurements,
+        ):
             assert beliefs.wait_ready(5.0) and measurements.wait_ready(5.0)
             yield svc, client, beliefs, measurements
 
@@ -185,7 +237,12 @@ def streams():
 STREAM_T = [0.0]
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(batch=st.lists(hostile_messages, min_size=1, max_size=3), on_measurements=st.booleans())
 def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measurements):
     """Hostile payloads on ``belief`` or ``measurements`` (the latter FIFO: every one gets an
@@ -196,7 +253,9 @@ def test_hostile_stream_messages_never_stop_the_service(streams, batch, on_measu
     for _, (payload, _, _) in batch:
         target.put(payload)
     if on_measurements:  # none of these is a measurement message: one error each, in order
-        assert wait_for(lambda: measurements.error_count >= errors_before + len(batch), 5.0, poll_s=0.002), list(measurements.errors)[-3:]
+        assert wait_for(lambda: measurements.error_count >= errors_before + len(batch), 5.0, poll_s=0.002), list(
+            measurements.errors
+        )[-3:]
     STREAM_T[0] += 1.0
     mean, cov = sample_belief(2)
     valid = PlanRequest.from_belief(mean, cov, STREAM_T[0], method="chain")

@@ -49,14 +49,19 @@ def local_ekf(model, mean, cov, messages):
 
 
 def test_message_schema_round_trip_and_errors():
-    msg = measurement_message(0.5, [("global->q0", [0.4, 0.0, 2.6]), ("q1->target", [0.1, 0.2, -2.0])], u=np.zeros(9), method="chain")
+    msg = measurement_message(
+        0.5, [("global->q0", [0.4, 0.0, 2.6]), ("q1->target", [0.1, 0.2, -2.0])], u=np.zeros(9), method="chain"
+    )
     again = decode_measurements(msg.encode())
     assert [m.label for m in again.measurements] == ["global->q0", "q1->target"] and again.u.shape == (3, 3)
     base = json.loads(msg.encode())
-    for change, code in [({"measurements": [{"camera": "q1", "body": "q1", "z": [0, 0, 0]}]}, "out_of_range"),
-                         ({"measurements": [{"camera": "sky", "body": "q1", "z": [0, 0, 0]}]}, "out_of_range"),
-                         ({"measurements": [{"camera": "q0", "body": "q1", "z": [0, 0]}]}, "wrong_dimension"),
-                         ({"u": [[0, 0]]}, "wrong_dimension"), ({"extra": 1}, "unknown_field")]:
+    for change, code in [
+        ({"measurements": [{"camera": "q1", "body": "q1", "z": [0, 0, 0]}]}, "out_of_range"),
+        ({"measurements": [{"camera": "sky", "body": "q1", "z": [0, 0, 0]}]}, "out_of_range"),
+        ({"measurements": [{"camera": "q0", "body": "q1", "z": [0, 0]}]}, "wrong_dimension"),
+        ({"u": [[0, 0]]}, "wrong_dimension"),
+        ({"extra": 1}, "unknown_field"),
+    ]:
         with pytest.raises(SchemaError) as info:
             decode_measurements(json.dumps({**base, **change}).encode())
         assert info.value.code == code
@@ -84,7 +89,7 @@ def test_service_fuses_every_message_in_order_and_plans():
                 assert cmd is not None
             assert cmd.u.shape == (3, 3)
     assert [e.t for e in estimates] == [0.0] + [m[0] for m in messages]
-    for belief, (t, mean, cov) in zip(estimates[1:], expected):
+    for belief, (_t, mean, cov) in zip(estimates[1:], expected, strict=True):
         np.testing.assert_allclose(belief.mean, mean, rtol=0, atol=1e-12)
         np.testing.assert_allclose(belief.cov, cov, rtol=0, atol=1e-12)
     assert svc.stats.measurements_fused == len(messages) + 1 and not stream.errors
@@ -109,7 +114,9 @@ def test_default_initial_belief_and_out_of_order_errors():
             while len(stream.errors) < 3 and deadline < 100:
                 stream.get_estimate(timeout=0.1)
                 deadline += 1
-            codes = [decode_error_reply(json.dumps({"error": c, "message": m}).encode()).error for c, m in stream.errors]
+            codes = [
+                decode_error_reply(json.dumps({"error": c, "message": m}).encode()).error for c, m in stream.errors
+            ]
             assert codes == ["out_of_order", "out_of_range", "bad_version"], list(stream.errors)
             stream.put(measurement_message(0.1, [], u=np.zeros(9)))
             assert stream.get_estimate(timeout=10.0).t == 0.1

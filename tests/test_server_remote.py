@@ -21,7 +21,10 @@ def test_remote_planner_reproduces_in_process_run(method):
     scenario = load_scenario("figure8")
     model = TeamModel.from_scenario(scenario)
     local = simulate(scenario, make_planner(method, scenario, model, planner_rng(3)), 3, STEPS)
-    with running_service() as (svc, endpoint), RemotePlanner(endpoint, method, scenario, seed=3, timeout=30.0) as planner:
+    with (
+        running_service() as (svc, endpoint),
+        RemotePlanner(endpoint, method, scenario, seed=3, timeout=30.0) as planner,
+    ):
         remote = simulate(scenario, planner, 3, STEPS)
         again = simulate(scenario, planner, 3, STEPS)  # reset() gives a fresh planner: same run
         assert planner.calls == 2 * STEPS
@@ -36,11 +39,43 @@ def test_remote_planner_reproduces_in_process_run(method):
 
 def test_simulate_cli_via_zenoh_matches_in_process(tmp_path, capsys):
     with running_service() as (svc, endpoint):
-        code = main(["simulate", "figure8", "--method", "chain", "--steps", "4", "--seed", "2", "--quiet",
-                     "--via-zenoh", endpoint, "--out", str(tmp_path / "remote")])
+        code = main(
+            [
+                "simulate",
+                "figure8",
+                "--method",
+                "chain",
+                "--steps",
+                "4",
+                "--seed",
+                "2",
+                "--quiet",
+                "--via-zenoh",
+                endpoint,
+                "--out",
+                str(tmp_path / "remote"),
+            ]
+        )
         assert code == 0
         assert wait_for(lambda: svc.stats.replies == 4, 2.0), svc.stats  # counted just after the reply
-    assert main(["simulate", "figure8", "--method", "chain", "--steps", "4", "--seed", "2", "--quiet", "--out", str(tmp_path / "local")]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "figure8",
+                "--method",
+                "chain",
+                "--steps",
+                "4",
+                "--seed",
+                "2",
+                "--quiet",
+                "--out",
+                str(tmp_path / "local"),
+            ]
+        )
+        == 0
+    )
 
     def columns(folder):
         lines = (folder / "run_2.csv").read_text().splitlines()
@@ -55,7 +90,20 @@ def test_simulate_cli_via_zenoh_without_service_fails_cleanly(tmp_path, capsys, 
     import server.remote_planner
 
     monkeypatch.setattr(server.remote_planner, "DEFAULT_CONNECT_TIMEOUT_S", 0.5)
-    code = main(["simulate", "figure8", "--method", "chain", "--steps", "2", "--quiet",
-                 "--via-zenoh", loopback_endpoint(), "--out", str(tmp_path)])
+    code = main(
+        [
+            "simulate",
+            "figure8",
+            "--method",
+            "chain",
+            "--steps",
+            "2",
+            "--quiet",
+            "--via-zenoh",
+            loopback_endpoint(),
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 2
     assert "--via-zenoh" in capsys.readouterr().err

@@ -58,7 +58,16 @@ def test_reply_round_trip():
     reply = PlanReply(2.0, np.zeros((2, 3)), np.zeros((4, 2, 3)), "ok", 3, 1.25, 0.01)
     again = decode_plan_reply(reply.encode())
     assert again.to_object() == reply.to_object()
-    assert set(json.loads(reply.encode())) == {"version", "t", "u", "plan", "status", "iterations", "solve_ms", "target_cov_trace"}
+    assert set(json.loads(reply.encode())) == {
+        "version",
+        "t",
+        "u",
+        "plan",
+        "status",
+        "iterations",
+        "solve_ms",
+        "target_cov_trace",
+    }
 
 
 def test_error_reply_round_trip():
@@ -164,7 +173,11 @@ def test_encoding_check():
 
 def test_reply_validation():
     good = json.loads(PlanReply(0.0, np.zeros((1, 3)), np.zeros((2, 1, 3)), "ok", 0, 0.0, 0.0).encode())
-    for change, code in [({"u": [[0, 0]]}, "wrong_dimension"), ({"status": 1}, "wrong_type"), ({"extra": 1}, "unknown_field")]:
+    for change, code in [
+        ({"u": [[0, 0]]}, "wrong_dimension"),
+        ({"status": 1}, "wrong_type"),
+        ({"extra": 1}, "unknown_field"),
+    ]:
         with pytest.raises(SchemaError) as info:
             decode_plan_reply(json.dumps({**good, **change}).encode())
         assert info.value.code == code

@@ -14,7 +14,6 @@ from server.schema import PlanRequest
 from server.testing import example_config, free_port, loopback_endpoint, sample_belief
 
 
-
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory):
     return make_pki(tmp_path_factory.mktemp("pki") / "certs", ("robot", "intruder"), rogue=True)
@@ -47,7 +46,10 @@ def test_intruder_can_neither_plan_nor_publish_on_cmd(pki, secured):
     service, port = secured
     mean, cov = sample_belief(3)
     request = PlanRequest.from_belief(mean, cov, 0.0, method="chain")
-    fake_cmd = b'{"version": 1, "t": 99.0, "u": [[1, 1, 1]], "plan": [[[1, 1, 1]]], "status": "ok", "iterations": 0, "solve_ms": 0, "target_cov_trace": 0}'
+    fake_cmd = (
+        b'{"version": 1, "t": 99.0, "u": [[1, 1, 1]], "plan": [[[1, 1, 1]]], "status": "ok", '
+        b'"iterations": 0, "solve_ms": 0, "target_cov_trace": 0}'
+    )
     with PlannerClient("team1", config(pki, "tls_client.json5", port)) as robot, robot.stream(keep=100) as stream:
         assert stream.wait_ready(5.0)
         with PlannerClient("team1", config(pki, "tls_client.json5", port, cert="intruder")) as intruder:

@@ -43,15 +43,26 @@ def team(pki, dataset):
         hub = open_session(config(pki, "tls_acl_estimator_hub.json5", port, wait=0))
         stack.callback(hub.close)
         settings = EstimatorSettings(team="sec", robot=2, particles=50, seed=3, latency_s=5.0)
-        service = stack.enter_context(EstimatorService(config(pki, "tls_estimator_client.json5", port, "robot2"), settings, dataset.meta, dataset.landmark_xy()))
-        station = stack.enter_context(EstimatorClient("sec", None, config(pki, "tls_estimator_client.json5", port, "station")))
+        service = stack.enter_context(
+            EstimatorService(
+                config(pki, "tls_estimator_client.json5", port, "robot2"), settings, dataset.meta, dataset.landmark_xy()
+            )
+        )
+        station = stack.enter_context(
+            EstimatorClient("sec", None, config(pki, "tls_estimator_client.json5", port, "station"))
+        )
         yield port, service, station
 
 
 def test_team_estimates_over_mtls_and_the_station_watches(pki, dataset):
     with team(pki, dataset) as (port, service, station):
         with contextlib.ExitStack() as stack:
-            pubs = {r: stack.enter_context(RobotPublisher("sec", r, config(pki, "tls_estimator_client.json5", port, f"robot{r}"))) for r in ROBOTS}
+            pubs = {
+                r: stack.enter_context(
+                    RobotPublisher("sec", r, config(pki, "tls_estimator_client.json5", port, f"robot{r}"))
+                )
+                for r in ROBOTS
+            }
             assert all(p.wait_ready(5.0) for p in pubs.values())
             play_dataset(dataset, pubs)
             assert wait_for(lambda: service.stats.iterations >= 3, 10.0), service.stats
@@ -63,14 +74,22 @@ def test_team_estimates_over_mtls_and_the_station_watches(pki, dataset):
 
 def test_robot_cannot_forge_a_teammate_and_outsiders_can_do_nothing(pki, dataset):
     odom = RobotMessage("odom", 0.01, 3, np.array([0.01, 0.0, 0.0])).encode()
-    fake_estimate = EstimateMessage(0.0, 2, ROBOTS, np.zeros((3, 3)), np.zeros(3), np.eye(3), True, heard=(0.0,) * 3).encode()
+    fake_estimate = EstimateMessage(
+        0.0, 2, ROBOTS, np.zeros((3, 3)), np.zeros(3), np.eye(3), True, heard=(0.0,) * 3
+    ).encode()
     with team(pki, dataset) as (port, service, station):
         with contextlib.ExitStack() as stack:
-            sessions = {name: stack.enter_context(contextlib.closing(open_session(config(pki, "tls_estimator_client.json5", port, name))))
-                        for name in ("robot1", "station", "intruder")}
+            sessions = {
+                name: stack.enter_context(
+                    contextlib.closing(open_session(config(pki, "tls_estimator_client.json5", port, name)))
+                )
+                for name in ("robot1", "station", "intruder")
+            }
             for session in sessions.values():
                 assert session.info.routers_zid()  # connected: what stops them below is the ACL
-            robot3 = stack.enter_context(RobotPublisher("sec", 3, config(pki, "tls_estimator_client.json5", port, "robot3")))
+            robot3 = stack.enter_context(
+                RobotPublisher("sec", 3, config(pki, "tls_estimator_client.json5", port, "robot3"))
+            )
             assert robot3.wait_ready(5.0)
             before = service.stats.messages
             for _ in range(5):

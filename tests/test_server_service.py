@@ -224,5 +224,7 @@ def test_close_from_another_thread_answers_queued_queries(slow):
             assert not closer.is_alive()
             answers = [list(handler) for handler in pending]
             assert all(len(a) <= 1 for a in answers)
-            codes = [decode_error_reply(a[0].err.payload.to_bytes()).error for a in answers if a and a[0].err is not None]
+            codes = [
+                decode_error_reply(a[0].err.payload.to_bytes()).error for a in answers if a and a[0].err is not None
+            ]
             assert set(codes) <= {"shutting_down"}

@@ -21,7 +21,21 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_simulate_command_writes_summary_and_csv(tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["simulate", str(ROOT / "scenarios" / "spiral.toml"), "--runs", "2", "--seed", "5", "--steps", "12", "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "simulate",
+            str(ROOT / "scenarios" / "spiral.toml"),
+            "--runs",
+            "2",
+            "--seed",
+            "5",
+            "--steps",
+            "12",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "run 0 seed 5" in printed and "run 1 seed 6" in printed
@@ -113,14 +127,16 @@ def test_hidden_target_is_not_measured(scenario):
     x[0:3] = (0.0, 0.0, 2.5)  # q0 above the target
     x[3:6] = (0.0, 0.0, 1.2)  # q1 right below q0: hides the target from q0
     x[6:9] = (3.0, 3.0, 1.0)  # q2 far away
-    seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x)))
+    seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x), strict=True))
     assert not seen["q0->target"] and seen["q1->target"] and seen["q0->q1"]
     assert seen["global->q0"] and not seen["global->q1"]  # q0 hides q1 from the global camera
     x[3:6] = (0.0, 0.4, 1.2)  # moved aside, out of q0's shadow but inside its view
-    seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x)))
+    seen = dict(zip((m.label for m in model.measurements), true_visibility(model, x), strict=True))
     assert seen["q0->target"] and seen["q0->q1"]
 
 
 def test_module_entry_point_runs_help():
-    result = subprocess.run([sys.executable, "-m", "occtrack", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "occtrack", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert result.returncode == 0 and "simulate" in result.stdout

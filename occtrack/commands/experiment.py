@@ -2,7 +2,8 @@
 
 The planner experiments of Hausman et al. 2016 (``table1``, ``fig4``, ``fig6``, ``fig7``)
 are defined here; other modules (``occtrack.pfuclt.commands``) attach theirs to the same
-parent (:func:`occtrack.cli.command_group`).
+parent (:func:`occtrack.commands.groups.experiment_names`). Planners are named, and found
+through :mod:`occtrack.sim.planner_registry`.
 """
 
 from __future__ import annotations
@@ -19,20 +20,31 @@ PLANNER_EXPERIMENTS = {
 
 
 def register(subparsers) -> None:
-    from occtrack.cli import command_group
+    from occtrack.commands.groups import experiment_names
 
-    names = command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
+    names = experiment_names(subparsers)
     for name, description in PLANNER_EXPERIMENTS.items():
         sub = names.add_parser(name, help=description, description=description)
-        sub.add_argument("--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)")
+        sub.add_argument(
+            "--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)"
+        )
         sub.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
         sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
         sub.add_argument("--out", type=Path, default=Path("runs") / name, help=f"output folder (default runs/{name})")
         sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
         sub.add_argument("--quiet", action="store_true", help="no progress bar")
         if name == "table1":
-            sub.add_argument("--samples", type=int, default=None, help="candidates of the sampling planners (default: calibrated to the SQP's step time)")
-            sub.add_argument("--methods", default="ours,no-occlusion,random,lattice", help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice)")
+            sub.add_argument(
+                "--samples",
+                type=int,
+                default=None,
+                help="candidates of the sampling planners (default: calibrated to the SQP's step time)",
+            )
+            sub.add_argument(
+                "--methods",
+                default="ours,no-occlusion,random,lattice",
+                help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice)",
+            )
         sub.set_defaults(handler=run_experiment, experiment_name=name)
 
 
@@ -42,17 +54,26 @@ def run_experiment(args: argparse.Namespace) -> int:
 
     if args.runs < 1 or args.workers < 1 or (args.steps is not None and args.steps < 1):
         raise InputError("--runs, --workers and --steps: must be >= 1")
-    options = ExperimentOptions(runs=args.runs, seed=args.seed, steps=args.steps, workers=args.workers, samples=getattr(args, "samples", None), quiet=args.quiet)
+    options = ExperimentOptions(
+        runs=args.runs,
+        seed=args.seed,
+        steps=args.steps,
+        workers=args.workers,
+        samples=getattr(args, "samples", None),
+        quiet=args.quiet,
+    )
     kwargs = {}
     if args.experiment_name == "table1":
-        from solvers import PLANNERS
+        from occtrack.sim.planner_registry import planner_factories, planner_names
 
         methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-        unknown = [m for m in methods if m not in PLANNERS]
+        unknown = [m for m in methods if m not in planner_factories()]
         if unknown or not methods:
-            raise InputError(f"--methods: unknown planner(s) {unknown} (known: {', '.join(sorted(PLANNERS))})")
+            raise InputError(f"--methods: unknown planner(s) {unknown} (known: {', '.join(planner_names())})")
         kwargs["methods"] = methods
     payload = EXPERIMENTS[args.experiment_name](args.out, options, **kwargs)
     print((args.out / f"{args.experiment_name}.md").read_text())
-    print(f"wrote {args.out}/{args.experiment_name}.json, {args.experiment_name}.md and {len(payload['figures'])} figures")
+    print(
+        f"wrote {args.out}/{args.experiment_name}.json, {args.experiment_name}.md and {len(payload['figures'])} figures"
+    )
     return 0

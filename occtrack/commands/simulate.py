@@ -44,8 +44,11 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
-        "--via-zenoh", default=None, metavar="ENDPOINT",
-        help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of in-process; same results for the same seed (docs/protocol.md)",
+        "--via-zenoh",
+        default=None,
+        metavar="ENDPOINT",
+        help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of "
+        "in-process; same results for the same seed (docs/protocol.md)",
     )
 
 
@@ -60,7 +63,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     method = args.method or scenario.planner.method
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
-    summary = simulate_runs(scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet, via_zenoh=args.via_zenoh)
+    summary = simulate_runs(
+        scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet, via_zenoh=args.via_zenoh
+    )
     print(
         f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
         f"(std {summary['mean_error_m_std']:.4f}), max error {summary['max_error_m']:.4f} m "
@@ -69,20 +74,33 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path, plot: bool, quiet: bool = False, via_zenoh: str | None = None) -> dict:
+def simulate_runs(
+    scenario,
+    method: str,
+    runs: int,
+    seed: int,
+    steps,
+    out: Path,
+    plot: bool,
+    quiet: bool = False,
+    via_zenoh: str | None = None,
+) -> dict:
     """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``.
-    With ``via_zenoh`` (an endpoint), plan through the planning service there
-    (:class:`server.remote_planner.RemotePlanner`)."""
+    With ``via_zenoh`` (an endpoint), plan through the planning service there (the planner
+    transport ``zenoh`` of the entry-point group ``occtrack.planner_transports``)."""
     from tqdm import tqdm
 
+    from occtrack.errors import InputError, RemotePlanningError
     from occtrack.metrics import run_metrics, summarize
     from occtrack.models import TeamModel
+    from occtrack.plugins import PLANNER_TRANSPORTS, load
+    from occtrack.sim.planner_registry import make_planner
     from occtrack.sim.run import planner_rng, simulate
     from occtrack.sim.runlog import write_run_csv, write_summary
-    from solvers import make_planner
 
     model = TeamModel.from_scenario(scenario)
     make_planner(method, scenario, model, planner_rng(seed))  # reject an unknown name before any work
+    remote_planner = None if via_zenoh is None else load(PLANNER_TRANSPORTS, "zenoh")
     steps = scenario.steps if steps is None else steps
     out.mkdir(parents=True, exist_ok=True)
     logs, per_run = [], []
@@ -93,14 +111,10 @@ def simulate_runs(scenario, method: str, runs: int, seed: int, steps, out: Path,
                 planner = make_planner(method, scenario, model, planner_rng(run_seed))
                 log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
             else:
-                from occtrack.errors import InputError
-                from server.client import ServiceError, ServiceTimeout
-                from server.remote_planner import RemotePlanner
-
                 try:
-                    with RemotePlanner(via_zenoh, method, scenario, seed=run_seed) as planner:
+                    with remote_planner(via_zenoh, method, scenario, seed=run_seed) as planner:
                         log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
-                except (ConnectionError, ServiceError, ServiceTimeout) as exc:
+                except (ConnectionError, RemotePlanningError) as exc:
                     raise InputError(f"--via-zenoh {via_zenoh}: {exc}") from None
             write_run_csv(log, out / f"run_{run_seed}.csv")
             metrics = run_metrics(log)

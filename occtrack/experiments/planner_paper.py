@@ -38,16 +38,24 @@ def _grid(groups: dict[str, tuple], options: ExperimentOptions) -> dict[str, lis
     """``groups``: label -> (scenario, method). Returns label -> list of run logs."""
     from tqdm import tqdm
 
-    cells = [Cell(label, scenario, method, options.seed + k, options.steps) for label, (scenario, method) in groups.items() for k in range(options.runs)]
+    cells = [
+        Cell(label, scenario, method, options.seed + k, options.steps)
+        for label, (scenario, method) in groups.items()
+        for k in range(options.runs)
+    ]
     with tqdm(total=len(cells), unit="run", disable=options.quiet, file=sys.stderr) as bar:
+
         def done(cell, log):
             metrics = run_metrics(log)
-            bar.write(f"{cell.label} seed {cell.seed}: mean error {metrics['mean_error_m']:.4f} m, max {metrics['max_error_m']:.4f} m")
+            bar.write(
+                f"{cell.label} seed {cell.seed}: mean error {metrics['mean_error_m']:.4f} m, max "
+                f"{metrics['max_error_m']:.4f} m"
+            )
             bar.update()
 
         logs = run_grid(cells, options.workers, done)
     grouped: dict[str, list] = {label: [] for label in groups}
-    for cell, log in zip(cells, logs):
+    for cell, log in zip(cells, logs, strict=True):
         grouped[cell.label].append(log)
     return grouped
 
@@ -66,7 +74,9 @@ def _write(out: Path, name: str, payload: dict, markdown: str) -> None:
     (out / f"{name}.md").write_text(markdown)
 
 
-def _figures(out: Path, name: str, grouped: dict[str, list], scenarios: dict, panels: dict[str, list[str]]) -> list[str]:
+def _figures(
+    out: Path, name: str, grouped: dict[str, list], scenarios: dict, panels: dict[str, list[str]]
+) -> list[str]:
     from occtrack.plots import plot_comparison, plot_top_view
 
     out.mkdir(parents=True, exist_ok=True)
@@ -112,8 +122,10 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
     lines = [
         "# Table I: 3 quadrotors, tracking error (m), mean ± std over runs",
         "",
-        f"{options.runs} runs per cell, seeds {options.seed}..{options.seed + options.runs - 1}; sampling planners use K = {samples} candidates"
-        + (f" (calibrated to the SQP's median step of {sqp_ms:.1f} ms)" if sqp_ms else "") + ".",
+        f"{options.runs} runs per cell, seeds {options.seed}..{options.seed + options.runs - 1}; sampling "
+        f"planners use K = {samples} candidates"
+        + (f" (calibrated to the SQP's median step of {sqp_ms:.1f} ms)" if sqp_ms else "")
+        + ".",
         "Relative factors as in the paper: the worst method's value over each method's value.",
         "",
         "| trajectory | metric | " + " | ".join(methods) + " |",
@@ -126,24 +138,52 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
             paper_key = "max" if key == "max_error_m" else "mean"
             paper = {m: TABLE1[trajectory][m][paper_key] for m in methods if m in TABLE1[trajectory]}
             rel, paper_rel = _relative(ours), _relative({m: v[0] for m, v in paper.items()})
-            lines.append(f"| {trajectory} | {metric} (occtrack) | " + " | ".join(_fmt(ours[m], stds[m]) for m in methods) + " |")
-            lines.append(f"| {trajectory} | {metric} (paper) | " + " | ".join(_fmt(*paper[m]) if m in paper else "n/a" for m in methods) + " |")
+            lines.append(
+                f"| {trajectory} | {metric} (occtrack) | " + " | ".join(_fmt(ours[m], stds[m]) for m in methods) + " |"
+            )
+            lines.append(
+                f"| {trajectory} | {metric} (paper) | "
+                + " | ".join(_fmt(*paper[m]) if m in paper else "n/a" for m in methods)
+                + " |"
+            )
             lines.append(f"| {trajectory} | rel. (occtrack) | " + " | ".join(f"{rel[m]:.3g}x" for m in methods) + " |")
-            lines.append(f"| {trajectory} | rel. (paper) | " + " | ".join(f"{paper_rel[m]:.3g}x" if m in paper_rel else "n/a" for m in methods) + " |")
+            lines.append(
+                f"| {trajectory} | rel. (paper) | "
+                + " | ".join(f"{paper_rel[m]:.3g}x" if m in paper_rel else "n/a" for m in methods)
+                + " |"
+            )
     figures = _figures(out, "table1", grouped, labelled, {t: [f"{t}/{m}" for m in methods] for t in trajectories})
-    payload = {"experiment": "table1", "samples": samples, "sqp_ms_calibration": sqp_ms, "cells": summary, "paper": TABLE1, "figures": figures}
+    payload = {
+        "experiment": "table1",
+        "samples": samples,
+        "sqp_ms_calibration": sqp_ms,
+        "cells": summary,
+        "paper": TABLE1,
+        "figures": figures,
+    }
     _write(out, "table1", payload, "\n".join(lines) + "\n")
     return payload
 
 
 def _simple_table(title: str, summary: dict) -> str:
-    lines = [f"# {title}", "", "| cell | mean error (m) | max error (m) | mean tr(Sigma_target) (m^2) | step (ms) |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        f"# {title}",
+        "",
+        "| cell | mean error (m) | max error (m) | mean tr(Sigma_target) (m^2) | step (ms) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for label, cell in summary.items():
-        lines.append(f"| {label} | {_fmt(cell['mean_error_m'], cell['mean_error_m_std'])} | {_fmt(cell['max_error_m'], cell['max_error_m_std'])} | {cell['mean_target_cov_trace']:.3g} | {cell['step_ms_median']:.2f} |")
+        lines.append(
+            f"| {label} | {_fmt(cell['mean_error_m'], cell['mean_error_m_std'])} | "
+            f"{_fmt(cell['max_error_m'], cell['max_error_m_std'])} | {cell['mean_target_cov_trace']:.3g} | "
+            f"{cell['step_ms_median']:.2f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
-def _variants(name: str, base: str, variants: dict[str, dict], method: str, out: Path, options: ExperimentOptions, title: str) -> dict:
+def _variants(
+    name: str, base: str, variants: dict[str, dict], method: str, out: Path, options: ExperimentOptions, title: str
+) -> dict:
     base_mapping = scenario_to_mapping(load_scenario(base))
     groups, labelled = {}, {}
     for label, change in variants.items():
@@ -172,7 +212,9 @@ def _merge(base: dict, change: dict) -> dict:
 def fig4(out: Path, options: ExperimentOptions, horizons=(2, 5, 10)) -> dict:
     """Fig. 4: horizons 2, 5 and 10 on the figure eight with 3 quadrotors."""
     variants = {f"h={h}": {"planner": {"horizon": h}} for h in horizons}
-    return _variants("fig4", "figure8", variants, "ours", out, options, "Fig. 4: time horizons, figure eight, 3 quadrotors")
+    return _variants(
+        "fig4", "figure8", variants, "ours", out, options, "Fig. 4: time horizons, figure eight, 3 quadrotors"
+    )
 
 
 def fig6(out: Path, options: ExperimentOptions, teams=(1, 3, 5)) -> dict:
@@ -187,7 +229,13 @@ def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> di
     groups = {f"{t}/{m}": (scenarios[t], m) for t in trajectories for m in ("no-occlusion", "ours")}
     grouped = _grid(groups, options)
     summary = _summaries(grouped)
-    figures = _figures(out, "fig7", grouped, {label: scenarios[label.split("/")[0]] for label in groups}, {t: [f"{t}/no-occlusion", f"{t}/ours"] for t in trajectories})
+    figures = _figures(
+        out,
+        "fig7",
+        grouped,
+        {label: scenarios[label.split("/")[0]] for label in groups},
+        {t: [f"{t}/no-occlusion", f"{t}/ours"] for t in trajectories},
+    )
     payload = {"experiment": "fig7", "cells": summary, "figures": figures}
     _write(out, "fig7", payload, _simple_table("Fig. 7: with and without occlusion reasoning, 3 quadrotors", summary))
     return payload

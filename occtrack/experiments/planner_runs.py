@@ -28,8 +28,8 @@ class Cell:
 def run_cell(cell: Cell):
     """Simulate one cell; returns its :class:`~occtrack.sim.run.RunLog` (picklable)."""
     from occtrack.models import TeamModel
+    from occtrack.sim.planner_registry import make_planner
     from occtrack.sim.run import planner_rng, simulate
-    from solvers import make_planner
 
     model = TeamModel.from_scenario(cell.scenario)
     planner = make_planner(cell.method, cell.scenario, model, planner_rng(cell.seed))
@@ -71,8 +71,8 @@ def calibrate_samples(scenario: Scenario, steps: int = 25, seed: int = 0) -> tup
     import time
 
     from occtrack.models import TeamModel
+    from occtrack.sim.planner_registry import make_planner
     from occtrack.sim.run import planner_rng, simulate
-    from solvers import make_planner
 
     model = TeamModel.from_scenario(scenario)
     log = simulate(scenario, make_planner("ours", scenario, model, planner_rng(seed)), seed, steps)

@@ -51,7 +51,7 @@ class ViewGeometry:
     far: float
 
     @classmethod
-    def from_camera(cls, camera: Any) -> "ViewGeometry":
+    def from_camera(cls, camera: Any) -> ViewGeometry:
         """From a :class:`~occtrack.scenario.CameraSettings` (angles in rad, depths in m)."""
         return cls(math.tan(camera.half_angle_x), math.tan(camera.half_angle_y), camera.near, camera.far)
 
@@ -70,7 +70,9 @@ def signed_distance_to_rectangle(px: Any, py: Any, half_x: Any, half_y: Any) -> 
     return outside + inside
 
 
-def shadow_disc(camera: Sequence[Any], occluder: Sequence[Any], body_z: Any, radius: float) -> tuple[Any, Any, Any, Any]:
+def shadow_disc(
+    camera: Sequence[Any], occluder: Sequence[Any], body_z: Any, radius: float
+) -> tuple[Any, Any, Any, Any]:
     """Shadow of a horizontal disc occluder on the plane ``z = body_z``, relative to the camera.
 
     Returns ``(centre_x, centre_y, shadow_radius, active)`` with the centre measured from the

@@ -37,8 +37,15 @@ def format_linear_fit(fit: dict, y: str = "ms", x: str = "N") -> str:
     return f"{y} = {fit['slope']:.4f} {x} {sign} {abs(intercept):.4f}, R^2 = {fit['r2']:.3f}"
 
 
-def bench(robots: list[int], particles: int, *, method: str = "pfuclt", duration: float = 20.0, seed: int = 0,
-          memory_duration: float = 2.0) -> dict:
+def bench(
+    robots: list[int],
+    particles: int,
+    *,
+    method: str = "pfuclt",
+    duration: float = 20.0,
+    seed: int = 0,
+    memory_duration: float = 2.0,
+) -> dict:
     rows = []
     for n in robots:
         ds = generate(GeneratorSettings(robots=n, duration=duration), np.random.default_rng(seed + n))
@@ -51,7 +58,8 @@ def bench(robots: list[int], particles: int, *, method: str = "pfuclt", duration
             _, peak = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
-        rows.append({"robots": n, "particles": particles, "iteration_ms_median": float(np.median(ms)),
-                     "peak_mb": peak / 1e6})
+        rows.append(
+            {"robots": n, "particles": particles, "iteration_ms_median": float(np.median(ms)), "peak_mb": peak / 1e6}
+        )
     fit = linear_fit([r["robots"] for r in rows], [r["iteration_ms_median"] for r in rows])
     return {"method": method, "results": rows, "fit": fit}

@@ -1,5 +1,8 @@
 """The PF-UCLT dataset folder: reader, writer and validation.
 
+Over 400 lines: the format's schemas, reader, writer and validation are one job, and the
+validation, which names the file, line and column of every problem, is most of it.
+
 A dataset is a folder (issue 4, "Dataset format"):
 
 - ``meta.json``: ``robots``, ``field``, ``odometry_noise``, ``initial_poses``,
@@ -12,6 +15,11 @@ A dataset is a folder (issue 4, "Dataset format"):
 
 Units are SI (m, s, rad). Readers reject malformed files with an
 :class:`~occtrack.errors.InputError` naming the file, the line, the column and the problem.
+
+In Python the tracked body is the *object* everywhere; the files and keys keep their names
+(``target_obs.csv`` is :attr:`Dataset.object_obs`, ``initial_target`` is
+:attr:`DatasetMeta.initial_object`, ...), mapped in :func:`read_meta`, :func:`meta_to_json` and
+:func:`read_dataset`.
 """
 
 from __future__ import annotations
@@ -31,20 +39,38 @@ SCHEMAS: dict[str, tuple[tuple[str, bool], ...]] = {
     "landmarks.csv": (("id", True), ("x", False), ("y", False)),
     "odometry.csv": (("t", False), ("robot", True), ("dx", False), ("dy", False), ("dtheta", False)),
     "landmark_obs.csv": (
-        ("t", False), ("robot", True), ("landmark", True), ("x", False), ("y", False),
-        ("var_x", False), ("var_y", False), ("cov_xy", False),
+        ("t", False),
+        ("robot", True),
+        ("landmark", True),
+        ("x", False),
+        ("y", False),
+        ("var_x", False),
+        ("var_y", False),
+        ("cov_xy", False),
     ),
     "target_obs.csv": (
-        ("t", False), ("robot", True), ("x", False), ("y", False), ("z", False),
-        ("var_x", False), ("var_y", False), ("var_z", False),
+        ("t", False),
+        ("robot", True),
+        ("x", False),
+        ("y", False),
+        ("z", False),
+        ("var_x", False),
+        ("var_y", False),
+        ("var_z", False),
     ),
     "truth_robots.csv": (("t", False), ("robot", True), ("x", False), ("y", False), ("theta", False)),
     "truth_target.csv": (("t", False), ("x", False), ("y", False), ("z", False)),
 }
 OPTIONAL_FILES = ("truth_robots.csv", "truth_target.csv")
 META_KEYS = (
-    "robots", "field", "odometry_noise", "initial_poses", "initial_pose_std",
-    "initial_target", "initial_target_std", "target_accel_std",
+    "robots",
+    "field",
+    "odometry_noise",
+    "initial_poses",
+    "initial_pose_std",
+    "initial_target",
+    "initial_target_std",
+    "target_accel_std",
 )
 
 
@@ -53,7 +79,7 @@ class DatasetMeta:
     """Contents of ``meta.json``."""
 
     robots: tuple[int, ...]
-    """Robot ids, in the order used for particle arrays (index n <-> ``robots[n]``)."""
+    """Robot ids, in the order used for particle arrays (robot index n <-> robot id ``robots[n]``)."""
     field: tuple[float, float, float, float]
     """Field bounds [xmin, xmax, ymin, ymax] in m, world frame."""
     odometry_noise: dict[int, tuple[float, float, float, float]]
@@ -62,12 +88,12 @@ class DatasetMeta:
     """Per robot id: prior mean pose [x m, y m, theta rad]."""
     initial_pose_std: tuple[float, float, float]
     """Prior standard deviations [sx m, sy m, stheta rad] of every robot pose."""
-    initial_target: tuple[float, float, float]
-    """Prior mean object position [x, y, z] in m (z: height above the ground)."""
-    initial_target_std: tuple[float, float, float]
-    """Prior standard deviations of the object position, m."""
-    target_accel_std: float
-    """Standard deviation of the object's random acceleration per axis, m/s^2."""
+    initial_object: tuple[float, float, float]
+    """``initial_target``: prior mean object position [x, y, z] in m (z: height above the ground)."""
+    initial_object_std: tuple[float, float, float]
+    """``initial_target_std``: prior standard deviations of the object position, m."""
+    object_accel_std: float
+    """``target_accel_std``: standard deviation of the object's random acceleration per axis, m/s^2."""
     extra: dict = field(default_factory=dict, compare=False)
     """Other keys of meta.json, kept verbatim (e.g. the generator's settings)."""
 
@@ -89,12 +115,12 @@ class Table:
     def columns(self) -> tuple[str, ...]:
         return tuple(self.data)
 
-    def select(self, mask: np.ndarray) -> "Table":
+    def select(self, mask: np.ndarray) -> Table:
         """Rows where ``mask`` is true (or rows at the given indices)."""
         return Table(self.name, {k: v[mask] for k, v in self.data.items()})
 
     @staticmethod
-    def from_columns(name: str, **columns) -> "Table":
+    def from_columns(name: str, **columns) -> Table:
         """Build a table from named columns, in the schema's order and dtypes."""
         schema = SCHEMAS[name]
         missing = [c for c, _ in schema if c not in columns]
@@ -112,12 +138,18 @@ class Dataset:
     landmarks: Table
     odometry: Table
     landmark_obs: Table
-    target_obs: Table
+    object_obs: Table
+    """``target_obs.csv``."""
     truth_robots: Table | None = None
-    truth_target: Table | None = None
+    truth_object: Table | None = None
+    """``truth_target.csv``."""
 
     def landmark_xy(self) -> dict[int, tuple[float, float]]:
-        return {int(i): (float(x), float(y)) for i, x, y in zip(self.landmarks["id"], self.landmarks["x"], self.landmarks["y"])}
+        """Landmark id -> map position (x, y), m, world frame."""
+        return {
+            int(i): (float(x), float(y))
+            for i, x, y in zip(self.landmarks["id"], self.landmarks["x"], self.landmarks["y"], strict=True)
+        }
 
 
 # ----------------------------------------------------------------------------- meta.json
@@ -187,16 +219,25 @@ def read_meta(path: Path) -> DatasetMeta:
         if key not in raw:
             raise InputError(f"{path}: line 1, column 1 (key '{key}'): required key is missing")
     robots = raw["robots"]
-    if (not isinstance(robots, list) or not robots
-            or any(isinstance(r, bool) or not isinstance(r, int) for r in robots) or len(set(robots)) != len(robots)):
-        raise _meta_error(path, text, "robots", f"expected a non-empty list of distinct integer ids, found {json.dumps(robots)}")
+    if (
+        not isinstance(robots, list)
+        or not robots
+        or any(isinstance(r, bool) or not isinstance(r, int) for r in robots)
+        or len(set(robots)) != len(robots)
+    ):
+        raise _meta_error(
+            path, text, "robots", f"expected a non-empty list of distinct integer ids, found {json.dumps(robots)}"
+        )
     robots = tuple(int(r) for r in robots)
     fld = _number_list(raw["field"], 4)
     if isinstance(fld, str) or not (fld[0] < fld[1] and fld[2] < fld[3]):
         raise _meta_error(path, text, "field", fld if isinstance(fld, str) else "expected xmin < xmax and ymin < ymax")
     checked = {}
-    for key, length, checks in (("initial_pose_std", 3, {"nonneg": True}), ("initial_target", 3, {}),
-                                ("initial_target_std", 3, {"nonneg": True})):
+    for key, length, checks in (
+        ("initial_pose_std", 3, {"nonneg": True}),
+        ("initial_target", 3, {}),
+        ("initial_target_std", 3, {"nonneg": True}),
+    ):
         got = _number_list(raw[key], length, **checks)
         if isinstance(got, str):
             raise _meta_error(path, text, key, got)
@@ -210,9 +251,9 @@ def read_meta(path: Path) -> DatasetMeta:
         odometry_noise=_per_robot(path, text, raw, "odometry_noise", robots, 4, nonneg=True),
         initial_poses=_per_robot(path, text, raw, "initial_poses", robots, 3),
         initial_pose_std=checked["initial_pose_std"],
-        initial_target=checked["initial_target"],
-        initial_target_std=checked["initial_target_std"],
-        target_accel_std=float(accel),
+        initial_object=checked["initial_target"],
+        initial_object_std=checked["initial_target_std"],
+        object_accel_std=float(accel),
         extra={k: v for k, v in raw.items() if k not in META_KEYS},
     )
 
@@ -224,9 +265,9 @@ def meta_to_json(meta: DatasetMeta) -> dict:
         "odometry_noise": {str(r): list(meta.odometry_noise[r]) for r in meta.robots},
         "initial_poses": {str(r): list(meta.initial_poses[r]) for r in meta.robots},
         "initial_pose_std": list(meta.initial_pose_std),
-        "initial_target": list(meta.initial_target),
-        "initial_target_std": list(meta.initial_target_std),
-        "target_accel_std": meta.target_accel_std,
+        "initial_target": list(meta.initial_object),
+        "initial_target_std": list(meta.initial_object_std),
+        "target_accel_std": meta.object_accel_std,
     }
     out.update(meta.extra)
     return out
@@ -293,11 +334,17 @@ def read_table(path: Path, name: str) -> Table:
     for j, expected in enumerate(names):
         found = header[j] if j < len(header) else None
         if found != expected:
-            raise _cell_error(path, 1, j + 1, expected,
-                              f"header should be '{expected}', found {found!r} (expected header: {','.join(names)})")
+            raise _cell_error(
+                path,
+                1,
+                j + 1,
+                expected,
+                f"header should be '{expected}', found {found!r} (expected header: {','.join(names)})",
+            )
     if len(header) > len(names):
-        raise _cell_error(path, 1, len(names) + 1, header[len(names)],
-                          f"unexpected extra column (expected header: {','.join(names)})")
+        raise _cell_error(
+            path, 1, len(names) + 1, header[len(names)], f"unexpected extra column (expected header: {','.join(names)})"
+        )
     body = lines[1:]
     for i, line in enumerate(body):
         if not line.strip():
@@ -336,7 +383,9 @@ def _check_ids(path: Path, table: Table, column: str, known, what: str, where: s
     bad = ~np.isin(table[column], np.asarray(sorted(known), dtype=np.int64))
     if bad.any():
         row = int(np.argmax(bad))
-        raise _cell_error(path, row + 2, names.index(column) + 1, column, f"unknown {what} {int(table[column][row])} ({where})")
+        raise _cell_error(
+            path, row + 2, names.index(column) + 1, column, f"unknown {what} {int(table[column][row])} ({where})"
+        )
 
 
 def read_dataset(folder: str | Path) -> Dataset:
@@ -363,16 +412,22 @@ def read_dataset(folder: str | Path) -> Dataset:
     for name, table in tables.items():
         if table is not None and "robot" in table.data:
             _check_ids(folder / name, table, "robot", meta.robots, "robot id", "not in meta.json robots")
-    _check_ids(folder / "landmark_obs.csv", tables["landmark_obs.csv"], "landmark", set(ids.tolist()),
-               "landmark id", "not in landmarks.csv")
+    _check_ids(
+        folder / "landmark_obs.csv",
+        tables["landmark_obs.csv"],
+        "landmark",
+        set(ids.tolist()),
+        "landmark id",
+        "not in landmarks.csv",
+    )
     return Dataset(
         meta=meta,
         landmarks=landmarks,
         odometry=tables["odometry.csv"],
         landmark_obs=tables["landmark_obs.csv"],
-        target_obs=tables["target_obs.csv"],
+        object_obs=tables["target_obs.csv"],
         truth_robots=tables["truth_robots.csv"],
-        truth_target=tables["truth_target.csv"],
+        truth_object=tables["truth_target.csv"],
     )
 
 
@@ -392,8 +447,14 @@ def write_dataset(dataset: Dataset, folder: str | Path) -> Path:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "meta.json").write_text(json.dumps(meta_to_json(dataset.meta), indent=2) + "\n", encoding="utf-8")
-    for table in (dataset.landmarks, dataset.odometry, dataset.landmark_obs, dataset.target_obs,
-                  dataset.truth_robots, dataset.truth_target):
+    for table in (
+        dataset.landmarks,
+        dataset.odometry,
+        dataset.landmark_obs,
+        dataset.object_obs,
+        dataset.truth_robots,
+        dataset.truth_object,
+    ):
         if table is not None:
             write_table(folder / table.name, table)
     return folder

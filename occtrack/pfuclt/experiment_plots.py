@@ -11,9 +11,18 @@ from pathlib import Path
 
 import numpy as np
 
-COLORS = {"pfuclt": "tab:blue", "naive": "tab:red", "independent": "0.2", "ekf": "tab:green", "mmgo": "tab:purple",
-          "average": "tab:orange", "weight-sum": "tab:green", "inverse-trace": "tab:red", "best": "tab:purple",
-          "best-inverse-trace": "tab:brown"}
+COLORS = {
+    "pfuclt": "tab:blue",
+    "naive": "tab:red",
+    "independent": "0.2",
+    "ekf": "tab:green",
+    "mmgo": "tab:purple",
+    "average": "tab:orange",
+    "weight-sum": "tab:green",
+    "inverse-trace": "tab:red",
+    "best": "tab:purple",
+    "best-inverse-trace": "tab:brown",
+}
 
 
 def _plt():
@@ -27,8 +36,7 @@ def _plt():
 
 def _boxes(ax, data, positions, color, dashed=False, width=0.35):
     data = [np.asarray(d, dtype=float) if len(d) else np.array([np.nan]) for d in data]
-    bp = ax.boxplot(data, positions=positions, widths=width, showfliers=False, patch_artist=True,
-                    manage_ticks=False)
+    bp = ax.boxplot(data, positions=positions, widths=width, showfliers=False, patch_artist=True, manage_ticks=False)
     style = "--" if dashed else "-"
     for key in ("boxes", "whiskers", "caps", "medians"):
         for artist in bp[key]:
@@ -60,14 +68,18 @@ def plot_fig2(samples: dict, robots: list[str], path: Path) -> Path:
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [len(robots), 3]})
     rob = samples["robot"]
-    grouped_boxes(a, [f"robot {r}" for r in robots],
-                  {"independent": [rob["independent"][r] for r in robots], "pfuclt": [rob["pfuclt"][r] for r in robots]},
-                  "2-D position error (m)", dashed=("pfuclt",))
+    grouped_boxes(
+        a,
+        [f"robot {r}" for r in robots],
+        {"independent": [rob["independent"][r] for r in robots], "pfuclt": [rob["pfuclt"][r] for r in robots]},
+        "2-D position error (m)",
+        dashed=("pfuclt",),
+    )
     a.set_title("robots")
-    tgt = samples["target"]
-    names = list(tgt)
+    object_err = samples["object"]
+    names = list(object_err)
     for i, name in enumerate(names):
-        _boxes(b, [tgt[name]], [i], COLORS.get(name, f"C{i}"), dashed=(name == "pfuclt"), width=0.6)
+        _boxes(b, [object_err[name]], [i], COLORS.get(name, f"C{i}"), dashed=(name == "pfuclt"), width=0.6)
     b.set_xticks(range(len(names)))
     b.set_xticklabels(names, rotation=30, ha="right", fontsize=8)
     b.set_ylabel("3-D object error (m)")
@@ -84,7 +96,7 @@ def plot_fig3(rows: list[dict], fits: dict, path: Path) -> Path:
     plt = _plt()
     subs = sorted({r["subexperiment"] for r in rows})
     fig, axes = plt.subplots(1, len(subs), figsize=(5 * len(subs), 4), squeeze=False)
-    for ax, sub in zip(axes[0], subs):
+    for ax, sub in zip(axes[0], subs, strict=True):
         for i, method in enumerate(sorted({r["method"] for r in rows})):
             sel = [r for r in rows if r["subexperiment"] == sub and r["method"] == method]
             x = np.array([r["robots"] for r in sel], dtype=float)
@@ -94,8 +106,13 @@ def plot_fig3(rows: list[dict], fits: dict, path: Path) -> Path:
             fit = fits.get(f"{sub}/{method}", {})
             if fit.get("slope") is not None:
                 xs = np.array([x.min(), x.max()])
-                ax.plot(xs, fit["slope"] * xs + fit["intercept"], color=color, linewidth=1,
-                        label=f"{method}: {fit['slope']:.3f} ms/robot, R² {fit['r2']:.2f}")
+                ax.plot(
+                    xs,
+                    fit["slope"] * xs + fit["intercept"],
+                    color=color,
+                    linewidth=1,
+                    label=f"{method}: {fit['slope']:.3f} ms/robot, R² {fit['r2']:.2f}",
+                )
         occl = "with" if any(r["occlusions"] for r in rows if r["subexperiment"] == sub) else "without"
         ax.set_title(f"subexperiment {sub}: unbounded range, {occl} occlusions", fontsize=9)
         ax.set_xlabel("number of robots N")
@@ -114,19 +131,22 @@ def plot_fig4(samples: dict, robots: list[int], path: Path) -> Path:
     fig, axes = plt.subplots(2, 2, figsize=(12, 7))
     labels = [str(n) for n in robots]
     methods = list(samples["robot"])
-    grouped_boxes(axes[0, 0], labels, {m: [samples["robot"][m][n] for n in robots] for m in methods},
-                  "robot 2-D error (m)")
+    grouped_boxes(
+        axes[0, 0], labels, {m: [samples["robot"][m][n] for n in robots] for m in methods}, "robot 2-D error (m)"
+    )
     axes[0, 0].set_title("(a) robots")
-    grouped_boxes(axes[0, 1], labels, {m: [samples["target"][m][n] for n in robots] for m in methods},
-                  "object 3-D error (m)")
+    grouped_boxes(
+        axes[0, 1], labels, {m: [samples["object"][m][n] for n in robots] for m in methods}, "object 3-D error (m)"
+    )
     axes[0, 1].set_title("(a) object, while seen by some robot")
     vis = [samples["visible"][n] for n in robots]
     axes[1, 0].plot(labels, vis, "o-", color="k")
     axes[1, 0].set_ylim(0, 1.05)
     axes[1, 0].set_ylabel("object visibility fraction")
     axes[1, 0].grid(alpha=0.3)
-    grouped_boxes(axes[1, 1], labels, {m: [samples["ms"][m][n] for n in robots] for m in methods},
-                  "time per iteration (ms)")
+    grouped_boxes(
+        axes[1, 1], labels, {m: [samples["ms"][m][n] for n in robots] for m in methods}, "time per iteration (ms)"
+    )
     axes[1, 1].set_title("(b) computation time")
     for ax in axes.ravel():
         ax.set_xlabel("number of robots N")
@@ -143,12 +163,17 @@ def plot_failures(samples: dict, robots: list[str], scenario: str, path: Path) -
     methods = list(samples[situations[0]])
     panels = [f"robot {r}" for r in robots] + ["object"]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.6), squeeze=False)
-    for ax, panel, key in zip(axes[0], panels, robots + [None]):
+    for ax, panel, key in zip(axes[0], panels, robots + [None], strict=True):
         series = {}
         for m in methods:
-            series[m] = [samples[s][m]["target"] if key is None else samples[s][m]["robot"][key] for s in situations]
-        grouped_boxes(ax, [str(s) for s in situations], series,
-                      "3-D error (m)" if key is None else "2-D error (m)", dashed=("mmgo",))
+            series[m] = [samples[s][m]["object"] if key is None else samples[s][m]["robot"][key] for s in situations]
+        grouped_boxes(
+            ax,
+            [str(s) for s in situations],
+            series,
+            "3-D error (m)" if key is None else "2-D error (m)",
+            dashed=("mmgo",),
+        )
         ax.set_title(panel)
         ax.set_xlabel("failed teammates")
     fig.suptitle(f"{scenario} failure (robot 1 runs the filter)")

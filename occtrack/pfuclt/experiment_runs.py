@@ -23,9 +23,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from occtrack.pfuclt.bench import linear_fit
+from occtrack.pfuclt.choices import DropKind, FailureScenario, Fusion, RobotRecovery, parse_choice, values
+from occtrack.pfuclt.drops import Drop, apply_drops
 from occtrack.pfuclt.generator import GeneratorSettings, generate
-from occtrack.pfuclt.metrics import robot_errors, target_errors
-from occtrack.pfuclt.runner import Drop, apply_drops, run_method
+from occtrack.pfuclt.metrics import object_errors, robot_errors
+from occtrack.pfuclt.runner import run_method
 
 INF = float("inf")
 
@@ -59,7 +61,7 @@ def _noop(*_args, **_kw) -> None:
 
 @dataclass(frozen=True)
 class Fig2Settings:
-    """Section V-A: proof of concept (SI units)."""
+    """Section V-A: proof of concept (SI units). The field names are the report's ``settings`` keys."""
 
     robots: int = 4
     duration: float = 480.0
@@ -76,14 +78,21 @@ class Fig2Settings:
 
 
 def run_fig2(s: Fig2Settings, progress=_noop):
-    from occtrack.pfuclt.baselines.independent import FUSIONS, fuse
+    from occtrack.pfuclt.baselines.independent import fuse
 
-    ds = generate(GeneratorSettings(robots=s.robots, duration=s.duration, landmark_range=s.landmark_range,
-                                    target_range=s.target_range, occlusions=s.occlusions),
-                  np.random.default_rng(s.seed))
+    ds = generate(
+        GeneratorSettings(
+            robots=s.robots,
+            duration=s.duration,
+            landmark_range=s.landmark_range,
+            target_range=s.target_range,
+            occlusions=s.occlusions,
+        ),
+        np.random.default_rng(s.seed),
+    )
     ids = [str(r) for r in ds.meta.robots]
     rob = {m: {r: [] for r in ids} for m in ("independent", "pfuclt")}
-    tgt = {m: [] for m in (*FUSIONS, "pfuclt")}
+    object_err = {m: [] for m in (*Fusion, "pfuclt")}
     runs = []
     for run in range(s.runs):
         seed = s.seed + run
@@ -94,27 +103,32 @@ def run_fig2(s: Fig2Settings, progress=_noop):
             entry["robot_error_median_m"][method] = {str(r): _median(e) for r, e in errs.items()}
             for r, e in errs.items():
                 rob[method][str(r)].append(e)
-            fusions = FUSIONS if method == "independent" else ("pfuclt",)
+            fusions = tuple(Fusion) if method == "independent" else ("pfuclt",)
             for f in fusions:
-                est = res.target if f == "pfuclt" else fuse(res.info["objects"], res.info["log_w"],
-                                                            res.info["inv_trace"], f)
-                e = target_errors(ds, res.t, est)
-                tgt[f].append(e)
+                est = (
+                    res.object_position
+                    if f == "pfuclt"
+                    else fuse(res.info["objects"], res.info["log_w"], res.info["inv_trace"], f)
+                )
+                e = object_errors(ds, res.t, est)
+                object_err[f].append(e)
                 entry["target_error_median_m"][f] = _median(e)
             progress()
         runs.append(entry)
     rob = {m: {r: _cat(v) for r, v in d.items()} for m, d in rob.items()}
-    tgt = {f: _cat(v) for f, v in tgt.items()}
+    object_err = {f: _cat(v) for f, v in object_err.items()}
     report = {
-        "experiment": "pfuclt-fig2", "settings": asdict(s), "robots": ids,
+        "experiment": "pfuclt-fig2",
+        "settings": asdict(s),
+        "robots": ids,
         "robot_error_median_m": {m: {r: _median(e) for r, e in d.items()} for m, d in rob.items()},
         "robot_error_mean_m": {m: {r: _mean(e) for r, e in d.items()} for m, d in rob.items()},
-        "target_error_median_m": {f: _median(e) for f, e in tgt.items()},
-        "target_error_mean_m": {f: _mean(e) for f, e in tgt.items()},
-        "pfuclt_beats_every_fusion": bool(all(_median(tgt["pfuclt"]) < _median(tgt[f]) for f in FUSIONS)),
+        "target_error_median_m": {f: _median(e) for f, e in object_err.items()},
+        "target_error_mean_m": {f: _mean(e) for f, e in object_err.items()},
+        "pfuclt_beats_every_fusion": bool(all(_median(object_err["pfuclt"]) < _median(object_err[f]) for f in Fusion)),
         "runs": runs,
     }
-    return report, {"robot": rob, "target": tgt}
+    return report, {"robot": rob, "object": object_err}
 
 
 # ----------------------------------------------------------------------------- Fig. 3
@@ -144,24 +158,40 @@ def run_fig3(s: Fig3Settings, progress=_noop):
         for n in s.robots:
             for d in range(s.datasets):
                 dseed = s.seed + 1000 * n + d
-                ds = generate(GeneratorSettings(robots=n, duration=s.duration, landmark_range=INF, target_range=INF,
-                                                occlusions=occl), np.random.default_rng(dseed))
+                ds = generate(
+                    GeneratorSettings(
+                        robots=n, duration=s.duration, landmark_range=INF, target_range=INF, occlusions=occl
+                    ),
+                    np.random.default_rng(dseed),
+                )
                 for run in range(s.runs):
                     for method in s.methods:
                         res = run_method(ds, method, s.seed + run, particles=s.particles)
                         med, mean = _ms(res)
-                        rows.append({"subexperiment": sub, "occlusions": occl, "method": method, "robots": n,
-                                     "dataset_seed": dseed, "run": run, "iteration_ms_median": med,
-                                     "iteration_ms_mean": mean})
+                        rows.append(
+                            {
+                                "subexperiment": sub,
+                                "occlusions": occl,
+                                "method": method,
+                                "robots": n,
+                                "dataset_seed": dseed,
+                                "run": run,
+                                "iteration_ms_median": med,
+                                "iteration_ms_mean": mean,
+                            }
+                        )
                         progress()
     fits = {}
     for sub in FIG3_SUBEXPERIMENTS:
         for method in s.methods:
             sel = [r for r in rows if r["subexperiment"] == sub and r["method"] == method]
             fits[f"{sub}/{method}"] = linear_fit([r["robots"] for r in sel], [r["iteration_ms_mean"] for r in sel])
-    report = {"experiment": "pfuclt-fig3", "settings": {**asdict(s), "robots": list(s.robots),
-                                                         "methods": list(s.methods)},
-              "results": rows, "fits": fits}
+    report = {
+        "experiment": "pfuclt-fig3",
+        "settings": {**asdict(s), "robots": list(s.robots), "methods": list(s.methods)},
+        "results": rows,
+        "fits": fits,
+    }
     return report, {"rows": rows, "fits": fits}
 
 
@@ -186,37 +216,51 @@ class Fig4Settings:
 
 def run_fig4(s: Fig4Settings, progress=_noop):
     rob = {m: {n: [] for n in s.robots} for m in s.methods}
-    tgt = {m: {n: [] for n in s.robots} for m in s.methods}
+    object_err = {m: {n: [] for n in s.robots} for m in s.methods}
     ms = {m: {n: [] for n in s.robots} for m in s.methods}
     vis = {n: [] for n in s.robots}
     for n in s.robots:
         for d in range(s.datasets):
-            ds = generate(GeneratorSettings(robots=n, duration=s.duration, landmark_range=s.obs_range,
-                                            target_range=s.obs_range, occlusions=s.occlusions),
-                          np.random.default_rng(s.seed + 1000 * n + d))
-            obs_t = np.unique(np.concatenate([ds.landmark_obs["t"], ds.target_obs["t"]]))
-            vis[n].append(len(np.unique(ds.target_obs["t"])) / max(len(obs_t), 1))
+            ds = generate(
+                GeneratorSettings(
+                    robots=n,
+                    duration=s.duration,
+                    landmark_range=s.obs_range,
+                    target_range=s.obs_range,
+                    occlusions=s.occlusions,
+                ),
+                np.random.default_rng(s.seed + 1000 * n + d),
+            )
+            obs_t = np.unique(np.concatenate([ds.landmark_obs["t"], ds.object_obs["t"]]))
+            vis[n].append(len(np.unique(ds.object_obs["t"])) / max(len(obs_t), 1))
             for run in range(s.runs):
                 for method in s.methods:
                     res = run_method(ds, method, s.seed + run, particles=s.particles)
                     rob[method][n].append(_cat(robot_errors(ds, res.t, res.robots).values()))
-                    tgt[method][n].append(target_errors(ds, res.t, res.target))
+                    object_err[method][n].append(object_errors(ds, res.t, res.object_position))
                     ms[method][n].append(res.seconds[res.updated] * 1e3)
                     progress()
     rob = {m: {n: _cat(v) for n, v in d.items()} for m, d in rob.items()}
-    tgt = {m: {n: _cat(v) for n, v in d.items()} for m, d in tgt.items()}
+    object_err = {m: {n: _cat(v) for n, v in d.items()} for m, d in object_err.items()}
     ms = {m: {n: _cat(v) for n, v in d.items()} for m, d in ms.items()}
     per_n = []
     for n in s.robots:
         entry = {"robots": n, "target_visible_fraction": _mean(vis[n])}
         for m in s.methods:
-            entry[m] = {"robot_error_median_m": _median(rob[m][n]), "robot_error_p75_m": _q(rob[m][n], 75),
-                        "target_error_median_m": _median(tgt[m][n]), "target_error_p75_m": _q(tgt[m][n], 75),
-                        "iteration_ms_median": _median(ms[m][n])}
+            entry[m] = {
+                "robot_error_median_m": _median(rob[m][n]),
+                "robot_error_p75_m": _q(rob[m][n], 75),
+                "target_error_median_m": _median(object_err[m][n]),
+                "target_error_p75_m": _q(object_err[m][n], 75),
+                "iteration_ms_median": _median(ms[m][n]),
+            }
         per_n.append(entry)
-    report = {"experiment": "pfuclt-fig4", "settings": {**asdict(s), "robots": list(s.robots),
-                                                         "methods": list(s.methods)}, "results": per_n}
-    return report, {"robot": rob, "target": tgt, "ms": ms, "visible": {n: _mean(v) for n, v in vis.items()}}
+    report = {
+        "experiment": "pfuclt-fig4",
+        "settings": {**asdict(s), "robots": list(s.robots), "methods": list(s.methods)},
+        "results": per_n,
+    }
+    return report, {"robot": rob, "object": object_err, "ms": ms, "visible": {n: _mean(v) for n, v in vis.items()}}
 
 
 def _q(x, p) -> float | None:
@@ -239,27 +283,31 @@ class FailureSettings:
     methods: tuple[str, ...] = ("pfuclt", "mmgo")
     seed: int = 0
     mmgo_stride: int = 1
-    robot_recovery: str = "landmarks"
+    robot_recovery: RobotRecovery = RobotRecovery.LANDMARKS
     """PF methods: ``landmarks`` (re-localise lost robots, our default) or ``none`` (Algorithm 1 only)."""
     settle: float = 10.0
     """Temporary failures: ``robot_error_after_median_m`` counts from this many s after a failure ends."""
 
+    def __post_init__(self):
+        object.__setattr__(self, "robot_recovery", parse_choice(RobotRecovery, self.robot_recovery, "robot recovery"))
 
-FAILURE_SCENARIOS = ("permanent-comm", "temporary-comm", "permanent-vision", "temporary-vision")
-FAILURE_FIGURES = dict(zip(FAILURE_SCENARIOS, ("fig6", "fig7", "fig8", "fig9")))
+
+FAILURE_SCENARIOS = values(FailureScenario)
+FAILURE_FIGURES = dict(zip(FailureScenario, ("fig6", "fig7", "fig8", "fig9"), strict=True))
 # The paper's failure intervals on its ~360 s dataset, per number of failed robots (VI-B1, VI-B2).
 _PERMANENT = {1: [(2, 80, INF)], 2: [(2, 80, INF), (3, 85, INF)], 3: [(2, 80, INF), (3, 85, INF), (4, 92, INF)]}
 _TEMPORARY = {1: [(2, 80, 120)], 2: [(2, 80, 112), (3, 85, 120)], 3: [(2, 80, 112), (3, 85, 120), (4, 92, 128)]}
 
 
-def failure_drops(scenario: str, failed: int, duration: float) -> list[Drop]:
+def failure_drops(scenario: FailureScenario | str, failed: int, duration: float) -> list[Drop]:
     """The paper's drops for ``failed`` robots, times scaled by ``duration / 360`` if shorter."""
-    if scenario not in FAILURE_SCENARIOS:
-        raise ValueError(f"unknown failure scenario {scenario!r}; choose one of {FAILURE_SCENARIOS}")
+    scenario = parse_choice(FailureScenario, scenario, "failure scenario")
     if failed == 0:
         return []
-    table = _PERMANENT if scenario.startswith("permanent") else _TEMPORARY
-    kind = "comm" if scenario.endswith("comm") else "vision"
+    permanent = scenario in (FailureScenario.PERMANENT_COMM, FailureScenario.PERMANENT_VISION)
+    table = _PERMANENT if permanent else _TEMPORARY
+    comm = scenario in (FailureScenario.PERMANENT_COMM, FailureScenario.TEMPORARY_COMM)
+    kind = DropKind.COMM if comm else DropKind.VISION
     scale = min(1.0, duration / 360.0)
     return [Drop(kind, r, t0 * scale, t1 * scale if np.isfinite(t1) else INF) for r, t0, t1 in table[failed]]
 
@@ -268,45 +316,62 @@ def run_failures(s: FailureSettings, progress=_noop):
     ds = generate(GeneratorSettings(robots=4, duration=s.duration), np.random.default_rng(s.seed))
     ids = [str(r) for r in ds.meta.robots]
     samples = {}
-    report = {"experiment": "pfuclt-failures", "settings": {**asdict(s), "methods": list(s.methods)},
-              "robots": ids, "running_robot": 1, "scenarios": {}}
-    for scenario in FAILURE_SCENARIOS:
+    report = {
+        "experiment": "pfuclt-failures",
+        "settings": {**asdict(s), "methods": list(s.methods)},
+        "robots": ids,
+        "running_robot": 1,
+        "scenarios": {},
+    }
+    for scenario in FailureScenario:
         rep = report["scenarios"][scenario] = {"figure": FAILURE_FIGURES[scenario], "situations": {}}
         samples[scenario] = {}
         for failed in range(4):
-            if failed == 0 and scenario != FAILURE_SCENARIOS[0]:
+            first = FailureScenario.PERMANENT_COMM
+            if failed == 0 and scenario != first:
                 # The no-failure reference is the same for every scenario: computed once.
-                samples[scenario][0] = samples[FAILURE_SCENARIOS[0]][0]
-                rep["situations"]["0"] = report["scenarios"][FAILURE_SCENARIOS[0]]["situations"]["0"]
+                samples[scenario][0] = samples[first][0]
+                rep["situations"]["0"] = report["scenarios"][first]["situations"]["0"]
                 continue
             drops = failure_drops(scenario, failed, s.duration)
             received = apply_drops(ds, drops)
-            sit = rep["situations"][str(failed)] = {"drops": [{"kind": d.kind, "robot": d.robot, "t0": d.t0,
-                                                               "t1": None if np.isinf(d.t1) else d.t1}
-                                                              for d in drops]}
+            sit = rep["situations"][str(failed)] = {
+                "drops": [
+                    {"kind": d.kind, "robot": d.robot_id, "t0": d.t0, "t1": None if np.isinf(d.t1) else d.t1}
+                    for d in drops
+                ]
+            }
             samples[scenario][failed] = {}
             for method in s.methods:
                 rob = {r: [] for r in ids}
-                after = {str(d.robot): [] for d in drops if np.isfinite(d.t1)}
-                tgt = []
+                after = {str(d.robot_id): [] for d in drops if np.isfinite(d.t1)}
+                object_err = []
                 for run in range(1 if method == "mmgo" else s.runs):
-                    res = run_method(received, method, s.seed + run, particles=s.particles,
-                                     filter_options={"robot_recovery": s.robot_recovery},
-                                     mmgo_options={"stride": s.mmgo_stride})
+                    res = run_method(
+                        received,
+                        method,
+                        s.seed + run,
+                        particles=s.particles,
+                        filter_options={"robot_recovery": s.robot_recovery},
+                        mmgo_options={"stride": s.mmgo_stride},
+                    )
                     for r, e in robot_errors(ds, res.t, res.robots, drops).items():
                         rob[str(r)].append(e)
                     for d in drops:
                         if np.isfinite(d.t1):
                             late = res.t >= d.t1 + s.settle
-                            after[str(d.robot)].append(robot_errors(ds, res.t[late], res.robots[late])[d.robot])
-                    tgt.append(target_errors(ds, res.t, res.target))
+                            after[str(d.robot_id)].append(robot_errors(ds, res.t[late], res.robots[late])[d.robot_id])
+                    object_err.append(object_errors(ds, res.t, res.object_position))
                     progress()
                 rob = {r: _cat(v) for r, v in rob.items()}
-                tgt = _cat(tgt)
-                samples[scenario][failed][method] = {"robot": rob, "target": tgt}
-                sit[method] = {"robot_error_median_m": {r: _median(e) for r, e in rob.items()},
-                               "robot_error_mean_m": {r: _mean(e) for r, e in rob.items()},
-                               "target_error_median_m": _median(tgt), "target_error_mean_m": _mean(tgt)}
+                object_err = _cat(object_err)
+                samples[scenario][failed][method] = {"robot": rob, "object": object_err}
+                sit[method] = {
+                    "robot_error_median_m": {r: _median(e) for r, e in rob.items()},
+                    "robot_error_mean_m": {r: _mean(e) for r, e in rob.items()},
+                    "target_error_median_m": _median(object_err),
+                    "target_error_mean_m": _mean(object_err),
+                }
                 if after:
                     # Temporary failures: has each failed teammate re-localised (paper VI-B2, Fig. 9)?
                     sit[method]["robot_error_after_median_m"] = {r: _median(_cat(v)) for r, v in after.items()}

@@ -19,6 +19,7 @@ import math
 from pathlib import Path
 
 from occtrack.errors import InputError
+from occtrack.pfuclt.choices import RobotRecovery, values
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -38,11 +39,12 @@ def _names(allowed):
         if bad or not values:
             raise argparse.ArgumentTypeError(f"unknown method(s) {bad or text!r}; choose from {', '.join(allowed)}")
         return values
+
     return parse
 
 
 def _nested(subparsers):
-    from occtrack.cli import command_group
+    from occtrack.commands.groups import command_group
 
     return command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
 
@@ -58,46 +60,74 @@ def _common(p, runs: int, duration: float, particles: int) -> None:
 
 def register(subparsers) -> None:
     nested = _nested(subparsers)
-    f2 = nested.add_parser("pfuclt-fig2", help="paper Fig. 2: PF-UCLT vs independent PFs with every fusion",
-                           description="Section V-A: 4 robots, landmark range 2 m, object range unlimited, no "
-                                       "occlusions, one dataset, PF-UCLT and independent PFs (M = 300) run --runs "
-                                       "times; object estimates of the independent PFs fused by average, "
-                                       "weight-sum, inverse-trace, best and best-inverse-trace.")
+    f2 = nested.add_parser(
+        "pfuclt-fig2",
+        help="paper Fig. 2: PF-UCLT vs independent PFs with every fusion",
+        description="Section V-A: 4 robots, landmark range 2 m, object range unlimited, no "
+        "occlusions, one dataset, PF-UCLT and independent PFs (M = 300) run --runs "
+        "times; object estimates of the independent PFs fused by average, "
+        "weight-sum, inverse-trace, best and best-inverse-trace.",
+    )
     _common(f2, 10, 480.0, 300)
     f2.add_argument("--robots", type=int, default=4, help="N (default 4)")
     f2.set_defaults(handler=_fig2)
 
-    f3 = nested.add_parser("pfuclt-fig3", help="paper Fig. 3: time per iteration against N",
-                           description="Section V-B1: N = 2..10, unbounded range, without (A) and with (B) "
-                                       "occlusions, --datasets datasets x --runs runs per N, M = 250.")
+    f3 = nested.add_parser(
+        "pfuclt-fig3",
+        help="paper Fig. 3: time per iteration against N",
+        description="Section V-B1: N = 2..10, unbounded range, without (A) and with (B) "
+        "occlusions, --datasets datasets x --runs runs per N, M = 250.",
+    )
     _common(f3, 2, 60.0, 250)
     f3.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
     f3.add_argument("--datasets", type=int, default=3, help="datasets per N (default 3)")
-    f3.add_argument("--methods", type=_names(("pfuclt", "naive", "ekf")), default=("pfuclt", "naive"),
-                    help="comma-separated methods (default pfuclt,naive)")
+    f3.add_argument(
+        "--methods",
+        type=_names(("pfuclt", "naive", "ekf")),
+        default=("pfuclt", "naive"),
+        help="comma-separated methods (default pfuclt,naive)",
+    )
     f3.set_defaults(handler=_fig3)
 
-    f4 = nested.add_parser("pfuclt-fig4", help="paper Fig. 4: accuracy against N, PF-UCLT and naive PF",
-                           description="Section V-B2: N = 2..10, range 3 m, occlusions, --datasets datasets x "
-                                       "--runs runs per N, M = 250, PF-UCLT and the naive joint PF.")
+    f4 = nested.add_parser(
+        "pfuclt-fig4",
+        help="paper Fig. 4: accuracy against N, PF-UCLT and naive PF",
+        description="Section V-B2: N = 2..10, range 3 m, occlusions, --datasets datasets x "
+        "--runs runs per N, M = 250, PF-UCLT and the naive joint PF.",
+    )
     _common(f4, 2, 60.0, 250)
     f4.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
     f4.add_argument("--datasets", type=int, default=10, help="datasets per N (default 10)")
-    f4.add_argument("--methods", type=_names(("pfuclt", "naive", "ekf")), default=("pfuclt", "naive"),
-                    help="comma-separated methods (default pfuclt,naive)")
+    f4.add_argument(
+        "--methods",
+        type=_names(("pfuclt", "naive", "ekf")),
+        default=("pfuclt", "naive"),
+        help="comma-separated methods (default pfuclt,naive)",
+    )
     f4.set_defaults(handler=_fig4)
 
-    ff = nested.add_parser("pfuclt-failures", help="paper Figs. 6-9 in simulation: communication/vision failures",
-                           description="Section VI-B on a simulated 4-robot dataset: robot 1 runs the filter; "
-                                       "permanent and temporary communication and vision failures of 1, 2 and 3 "
-                                       "teammates at the paper's times (80/85/92 s, temporary until 112-128 s; "
-                                       "scaled down for datasets shorter than 360 s).")
+    ff = nested.add_parser(
+        "pfuclt-failures",
+        help="paper Figs. 6-9 in simulation: communication/vision failures",
+        description="Section VI-B on a simulated 4-robot dataset: robot 1 runs the filter; "
+        "permanent and temporary communication and vision failures of 1, 2 and 3 "
+        "teammates at the paper's times (80/85/92 s, temporary until 112-128 s; "
+        "scaled down for datasets shorter than 360 s).",
+    )
     _common(ff, 1, 360.0, 250)
-    ff.add_argument("--methods", type=_names(("pfuclt", "mmgo", "ekf", "naive")), default=("pfuclt", "mmgo"),
-                    help="comma-separated methods (default pfuclt,mmgo, the paper's comparison)")
+    ff.add_argument(
+        "--methods",
+        type=_names(("pfuclt", "mmgo", "ekf", "naive")),
+        default=("pfuclt", "mmgo"),
+        help="comma-separated methods (default pfuclt,mmgo, the paper's comparison)",
+    )
     ff.add_argument("--mmgo-stride", type=int, default=1, metavar="K", help="mmgo node stride (default 1)")
-    ff.add_argument("--robot-recovery", default="landmarks", choices=("landmarks", "none"),
-                    help="PF methods: re-localise lost robots from their landmarks (default) or not")
+    ff.add_argument(
+        "--robot-recovery",
+        default=RobotRecovery.LANDMARKS.value,
+        choices=values(RobotRecovery),
+        help="PF methods: re-localise lost robots from their landmarks (default) or not",
+    )
     ff.set_defaults(handler=_failures)
 
 
@@ -147,8 +177,9 @@ def _fig2(args) -> int:
     from occtrack.pfuclt.experiment_plots import plot_fig2
     from occtrack.pfuclt.experiment_runs import Fig2Settings, run_fig2
 
-    s = Fig2Settings(robots=args.robots, duration=args.duration, runs=args.runs, particles=args.particles,
-                     seed=args.seed)
+    s = Fig2Settings(
+        robots=args.robots, duration=args.duration, runs=args.runs, particles=args.particles, seed=args.seed
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     bar = _Progress(2 * s.runs, "pfuclt-fig2", not args.no_progress)
     try:
@@ -165,8 +196,15 @@ def _fig3(args) -> int:
     from occtrack.pfuclt.experiment_plots import plot_fig3
     from occtrack.pfuclt.experiment_runs import FIG3_SUBEXPERIMENTS, Fig3Settings, run_fig3
 
-    s = Fig3Settings(robots=args.robots, datasets=args.datasets, runs=args.runs, duration=args.duration,
-                     particles=args.particles, methods=args.methods, seed=args.seed)
+    s = Fig3Settings(
+        robots=args.robots,
+        datasets=args.datasets,
+        runs=args.runs,
+        duration=args.duration,
+        particles=args.particles,
+        methods=args.methods,
+        seed=args.seed,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     total = len(FIG3_SUBEXPERIMENTS) * len(s.robots) * s.datasets * s.runs * len(s.methods)
     bar = _Progress(total, "pfuclt-fig3", not args.no_progress)
@@ -184,8 +222,15 @@ def _fig4(args) -> int:
     from occtrack.pfuclt.experiment_plots import plot_fig4
     from occtrack.pfuclt.experiment_runs import Fig4Settings, run_fig4
 
-    s = Fig4Settings(robots=args.robots, datasets=args.datasets, runs=args.runs, duration=args.duration,
-                     particles=args.particles, methods=args.methods, seed=args.seed)
+    s = Fig4Settings(
+        robots=args.robots,
+        datasets=args.datasets,
+        runs=args.runs,
+        duration=args.duration,
+        particles=args.particles,
+        methods=args.methods,
+        seed=args.seed,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     bar = _Progress(len(s.robots) * s.datasets * s.runs * len(s.methods), "pfuclt-fig4", not args.no_progress)
     try:
@@ -200,18 +245,23 @@ def _fig4(args) -> int:
 def _failures(args) -> int:
     _check(args)
     from occtrack.pfuclt.experiment_plots import plot_failures
-    from occtrack.pfuclt.experiment_runs import (FAILURE_FIGURES, FailureSettings, failure_run_count,
-                                                 run_failures)
+    from occtrack.pfuclt.experiment_runs import FAILURE_FIGURES, FailureSettings, failure_run_count, run_failures
 
-    s = FailureSettings(duration=args.duration, runs=args.runs, particles=args.particles, methods=args.methods,
-                        seed=args.seed, mmgo_stride=args.mmgo_stride, robot_recovery=args.robot_recovery)
+    s = FailureSettings(
+        duration=args.duration,
+        runs=args.runs,
+        particles=args.particles,
+        methods=args.methods,
+        seed=args.seed,
+        mmgo_stride=args.mmgo_stride,
+        robot_recovery=args.robot_recovery,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     bar = _Progress(failure_run_count(s), "pfuclt-failures", not args.no_progress)
     try:
         report, samples = run_failures(s, bar)
     finally:
         bar.close()
-    figs = [plot_failures(samples[sc], report["robots"], sc, args.out / f"{FAILURE_FIGURES[sc]}.png")
-            for sc in samples]
+    figs = [plot_failures(samples[sc], report["robots"], sc, args.out / f"{FAILURE_FIGURES[sc]}.png") for sc in samples]
     _write(args.out, "failures", report, figs)
     return 0

@@ -16,6 +16,10 @@ What is simulated (defaults from the paper and from the authors' public dataset 
   max(0.05, 0.02 sqrt|z|) for z.
 
 Randomness comes only from the seeded :class:`numpy.random.Generator` passed in.
+
+The :class:`GeneratorSettings` field names are written as they are to meta.json's
+``generator`` object, so the object's fields keep the user-facing ``target_*`` / ``ball_radius``
+names there; everywhere else in Python the tracked body is the *object*.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occtrack.pfuclt.choices import OdometryModel
 from occtrack.pfuclt.dataset import Dataset, DatasetMeta, Table
 from occtrack.pfuclt.motion import compose, noisy_increment, wrap_angle
 
@@ -114,18 +119,18 @@ def _place_points(rng, count, lo, hi, min_dist, others=(), other_dist=0.0, tries
     return np.asarray(pts).reshape(-1, 2)
 
 
-def _occluded(obs_xy: np.ndarray, tgt_xy: np.ndarray, robots_xy: np.ndarray, radius: float) -> np.ndarray:
-    """(N, T) mask: the segment robot n -> target t passes within ``radius`` of another robot."""
+def _occluded(obs_xy: np.ndarray, seen_xy: np.ndarray, robots_xy: np.ndarray, radius: float) -> np.ndarray:
+    """(N, T) mask: the segment robot n -> point t passes within ``radius`` of another robot."""
     N = len(obs_xy)
-    if N < 2 or len(tgt_xy) == 0:
-        return np.zeros((N, len(tgt_xy)), dtype=bool)
-    a = obs_xy[:, None, None, :]                      # (N, 1, 1, 2) segment start
-    d = tgt_xy[None, :, None, :] - a                  # (N, T, 1, 2) segment direction
-    c = robots_xy[None, None, :, :] - a               # (N, 1, N, 2) occluder centres
+    if N < 2 or len(seen_xy) == 0:
+        return np.zeros((N, len(seen_xy)), dtype=bool)
+    a = obs_xy[:, None, None, :]  # (N, 1, 1, 2) segment start
+    d = seen_xy[None, :, None, :] - a  # (N, T, 1, 2) segment direction
+    c = robots_xy[None, None, :, :] - a  # (N, 1, N, 2) occluder centres
     dd = np.maximum((d * d).sum(-1), 1e-12)
     s = np.clip((c * d).sum(-1) / dd, 0.0, 1.0)
     dist = np.linalg.norm(c - s[..., None] * d, axis=-1)  # (N, T, N)
-    dist[np.arange(N), :, np.arange(N)] = np.inf      # a robot does not hide things from itself
+    dist[np.arange(N), :, np.arange(N)] = np.inf  # a robot does not hide things from itself
     return (dist < radius).any(axis=-1)
 
 
@@ -136,8 +141,8 @@ def _to_robot_frame(poses: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], axis=-1)
 
 
-class _Ball:
-    """The object's true motion: random horizontal acceleration, walls, gravity and kicks."""
+class _ObjectMotion:
+    """The object's true motion (a ball): random horizontal acceleration, walls, gravity and kicks."""
 
     def __init__(self, s: GeneratorSettings, rng: np.random.Generator):
         self.s, self.rng = s, rng
@@ -156,7 +161,9 @@ class _Ball:
         hi = np.array([s.field[1], s.field[3]]) - s.ball_radius
         for axis in range(2):  # bounce off the walls
             if self.pos[axis] < lo[axis] or self.pos[axis] > hi[axis]:
-                self.pos[axis] = np.clip(2 * np.clip(self.pos[axis], lo[axis], hi[axis]) - self.pos[axis], lo[axis], hi[axis])
+                self.pos[axis] = np.clip(
+                    2 * np.clip(self.pos[axis], lo[axis], hi[axis]) - self.pos[axis], lo[axis], hi[axis]
+                )
                 self.vel[axis] = -self.vel[axis]
         on_ground = self.pos[2] <= s.ball_radius + 1e-9 and self.vel[2] == 0.0
         if on_ground:
@@ -179,8 +186,15 @@ class _Team:
         self.s, self.rng, self.landmarks = s, rng, landmarks
         x0, x1, y0, y1 = s.field
         r = s.robot_radius
-        xy = _place_points(rng, s.robots, [x0 + r + 0.1, y0 + r + 0.1], [x1 - r - 0.1, y1 - r - 0.1],
-                           2 * r + 0.3, others=landmarks, other_dist=r + s.landmark_radius + 0.2)
+        xy = _place_points(
+            rng,
+            s.robots,
+            [x0 + r + 0.1, y0 + r + 0.1],
+            [x1 - r - 0.1, y1 - r - 0.1],
+            2 * r + 0.3,
+            others=landmarks,
+            other_dist=r + s.landmark_radius + 0.2,
+        )
         self.poses = np.column_stack([xy, rng.uniform(-np.pi, np.pi, s.robots)])
         self.turn_sign = rng.choice([-1.0, 1.0], s.robots)
         self.blocked = np.zeros(s.robots, dtype=bool)
@@ -234,89 +248,121 @@ def generate(settings: GeneratorSettings, rng: np.random.Generator) -> Dataset:
     x0, x1, y0, y1 = s.field
     lm_xy = _place_points(rng, s.landmarks, [x0 + 0.5, y0 + 0.5], [x1 - 0.5, y1 - 0.5], 1.5)
     team = _Team(s, rng, lm_xy)
-    ball = _Ball(s, rng)
+    true_object = _ObjectMotion(s, rng)
     ids = list(range(1, s.robots + 1))
     robot_ids = np.asarray(ids)
     dt = 1.0 / s.odom_rate
     steps = int(round(s.duration * s.odom_rate))
     alphas = np.tile(np.asarray(s.odometry_alphas, dtype=float), (s.robots, 1))
-    initial_poses, initial_ball = team.poses.copy(), ball.pos.copy()
+    initial_poses, initial_object = team.poses.copy(), true_object.pos.copy()
 
-    odo, tr_r, tr_t, lmo, tgo = [], [], [], [], []
+    odo, tr_r, tr_o, lmo, object_rows = [], [], [], [], []
     tr_r.append(np.column_stack([np.zeros(s.robots), robot_ids, team.poses]))
-    tr_t.append(np.concatenate([[0.0], ball.pos])[None])
+    tr_o.append(np.concatenate([[0.0], true_object.pos])[None])
     for k in range(1, steps + 1):
         t = k * dt
         inc = team.step()
-        ball.step(dt)
+        true_object.step(dt)
         # Odometry reports the true increment with Table 5.6 noise; a negative noisy
         # translation is folded to positive so in-place turns stay in-place turns.
-        rtr = noisy_increment(inc, alphas, "variance", rng)
+        rtr = noisy_increment(inc, alphas, OdometryModel.VARIANCE, rng)
         rtr[:, 1] = np.abs(rtr[:, 1])
         odo.append(np.column_stack([np.full(s.robots, t), robot_ids, compose(rtr[:, 0], rtr[:, 1], rtr[:, 2])]))
         tr_r.append(np.column_stack([np.full(s.robots, t), robot_ids, team.poses]))
-        tr_t.append(np.concatenate([[t], ball.pos])[None])
+        tr_o.append(np.concatenate([[t], true_object.pos])[None])
         if k % s.obs_every:
             continue
         poses = team.poses
         # Landmarks.
-        rel = _to_robot_frame(poses, lm_xy)                                   # (N, L, 2)
+        rel = _to_robot_frame(poses, lm_xy)  # (N, L, 2)
         vis = np.linalg.norm(rel, axis=-1) <= s.landmark_range
         if s.occlusions:
             vis &= ~_occluded(poses[:, :2], lm_xy, poses[:, :2], s.robot_radius)
-        n_idx, l_idx = np.nonzero(vis)
-        if len(n_idx):
-            true = rel[n_idx, l_idx]
+        lm_observer, l_idx = np.nonzero(vis)  # robot indices, landmark ids
+        if len(lm_observer):
+            true = rel[lm_observer, l_idx]
             std = _obs_std(true, 0.08, 0.02, s.noise_scale)
             meas = true + std * rng.standard_normal(true.shape)
-            lmo.append(np.column_stack([np.full(len(n_idx), t), robot_ids[n_idx], l_idx, meas, std**2,
-                                        np.zeros(len(n_idx))]))
+            lmo.append(
+                np.column_stack(
+                    [
+                        np.full(len(lm_observer), t),
+                        robot_ids[lm_observer],
+                        l_idx,
+                        meas,
+                        std**2,
+                        np.zeros(len(lm_observer)),
+                    ]
+                )
+            )
         # Object.
-        relb = _to_robot_frame(poses, ball.pos[None, :2])[:, 0]              # (N, 2)
-        visb = np.linalg.norm(relb, axis=-1) <= s.target_range
+        rel_object = _to_robot_frame(poses, true_object.pos[None, :2])[:, 0]  # (N, 2)
+        sees_object = np.linalg.norm(rel_object, axis=-1) <= s.target_range
         if s.occlusions:
-            visb &= ~_occluded(poses[:, :2], ball.pos[None, :2], poses[:, :2], s.robot_radius)[:, 0]
-        nb = np.nonzero(visb)[0]
-        if len(nb):
-            true = np.column_stack([relb[nb], np.full(len(nb), ball.pos[2])])
-            std = np.column_stack([_obs_std(true[:, :2], 0.08, 0.05, s.noise_scale),
-                                   _obs_std(true[:, 2], 0.05, 0.02, s.noise_scale)])
+            sees_object &= ~_occluded(poses[:, :2], true_object.pos[None, :2], poses[:, :2], s.robot_radius)[:, 0]
+        observer = np.nonzero(sees_object)[0]  # robot indices
+        if len(observer):
+            true = np.column_stack([rel_object[observer], np.full(len(observer), true_object.pos[2])])
+            std = np.column_stack(
+                [_obs_std(true[:, :2], 0.08, 0.05, s.noise_scale), _obs_std(true[:, 2], 0.05, 0.02, s.noise_scale)]
+            )
             meas = true + std * rng.standard_normal(true.shape)
-            tgo.append(np.column_stack([np.full(len(nb), t), robot_ids[nb], meas, std**2]))
+            object_rows.append(np.column_stack([np.full(len(observer), t), robot_ids[observer], meas, std**2]))
 
     def stack(rows, width):
         return np.concatenate(rows) if rows else np.zeros((0, width))
 
-    odo_a, trr, trt, lm_a, tg_a = stack(odo, 5), stack(tr_r, 5), stack(tr_t, 4), stack(lmo, 8), stack(tgo, 8)
+    odo_a, trr, tro, lm_a, ob_a = stack(odo, 5), stack(tr_r, 5), stack(tr_o, 4), stack(lmo, 8), stack(object_rows, 8)
     pose_std = np.asarray(s.initial_pose_std)
-    tgt_std = np.asarray(s.initial_target_std)
+    object_std = np.asarray(s.initial_target_std)
     prior_poses = initial_poses + pose_std * rng.standard_normal(initial_poses.shape)
-    prior_ball = initial_ball + tgt_std * rng.standard_normal(3)
+    prior_object = initial_object + object_std * rng.standard_normal(3)
     meta = DatasetMeta(
         robots=tuple(ids),
         field=tuple(float(v) for v in s.field),
         odometry_noise={r: tuple(float(a) for a in s.odometry_alphas) for r in ids},
-        initial_poses={r: (float(p[0]), float(p[1]), float(wrap_angle(p[2]))) for r, p in zip(ids, prior_poses)},
+        initial_poses={
+            r: (float(p[0]), float(p[1]), float(wrap_angle(p[2]))) for r, p in zip(ids, prior_poses, strict=True)
+        },
         initial_pose_std=tuple(float(v) for v in s.initial_pose_std),
-        initial_target=tuple(float(v) for v in prior_ball),
-        initial_target_std=tuple(float(v) for v in s.initial_target_std),
-        target_accel_std=float(s.filter_accel_std),
+        initial_object=tuple(float(v) for v in prior_object),
+        initial_object_std=tuple(float(v) for v in s.initial_target_std),
+        object_accel_std=float(s.filter_accel_std),
         extra={"generator": _settings_json(s)},
     )
     lm_ids = np.arange(s.landmarks)
     return Dataset(
         meta=meta,
         landmarks=Table.from_columns("landmarks.csv", id=lm_ids, x=lm_xy[:, 0], y=lm_xy[:, 1]),
-        odometry=Table.from_columns("odometry.csv", t=odo_a[:, 0], robot=odo_a[:, 1], dx=odo_a[:, 2],
-                                    dy=odo_a[:, 3], dtheta=odo_a[:, 4]),
-        landmark_obs=Table.from_columns("landmark_obs.csv", t=lm_a[:, 0], robot=lm_a[:, 1], landmark=lm_a[:, 2],
-                                        x=lm_a[:, 3], y=lm_a[:, 4], var_x=lm_a[:, 5], var_y=lm_a[:, 6],
-                                        cov_xy=lm_a[:, 7]),
-        target_obs=Table.from_columns("target_obs.csv", t=tg_a[:, 0], robot=tg_a[:, 1], x=tg_a[:, 2], y=tg_a[:, 3],
-                                      z=tg_a[:, 4], var_x=tg_a[:, 5], var_y=tg_a[:, 6], var_z=tg_a[:, 7]),
-        truth_robots=Table.from_columns("truth_robots.csv", t=trr[:, 0], robot=trr[:, 1], x=trr[:, 2], y=trr[:, 3],
-                                        theta=trr[:, 4]),
-        truth_target=Table.from_columns("truth_target.csv", t=trt[:, 0], x=trt[:, 1], y=trt[:, 2], z=trt[:, 3]),
+        odometry=Table.from_columns(
+            "odometry.csv", t=odo_a[:, 0], robot=odo_a[:, 1], dx=odo_a[:, 2], dy=odo_a[:, 3], dtheta=odo_a[:, 4]
+        ),
+        landmark_obs=Table.from_columns(
+            "landmark_obs.csv",
+            t=lm_a[:, 0],
+            robot=lm_a[:, 1],
+            landmark=lm_a[:, 2],
+            x=lm_a[:, 3],
+            y=lm_a[:, 4],
+            var_x=lm_a[:, 5],
+            var_y=lm_a[:, 6],
+            cov_xy=lm_a[:, 7],
+        ),
+        object_obs=Table.from_columns(
+            "target_obs.csv",
+            t=ob_a[:, 0],
+            robot=ob_a[:, 1],
+            x=ob_a[:, 2],
+            y=ob_a[:, 3],
+            z=ob_a[:, 4],
+            var_x=ob_a[:, 5],
+            var_y=ob_a[:, 6],
+            var_z=ob_a[:, 7],
+        ),
+        truth_robots=Table.from_columns(
+            "truth_robots.csv", t=trr[:, 0], robot=trr[:, 1], x=trr[:, 2], y=trr[:, 3], theta=trr[:, 4]
+        ),
+        truth_object=Table.from_columns("truth_target.csv", t=tro[:, 0], x=tro[:, 1], y=tro[:, 2], z=tro[:, 3]),
     )
 
 

@@ -7,40 +7,47 @@ their normalising constants: these are equal for every sub-particle of one obser
 cancel in the sorting, the argmax of line 20 and the normalisation of line 25.
 
 Several robots' object likelihoods combine as Eq. 10's product (``combine="product"``, the
-paper) or, as in the authors' code, as a sum of the unnormalised likelihoods (``"sum"``).
+paper) or, as in the authors' code, as a sum of the unnormalised likelihoods (``"sum"``; see
+:class:`~occtrack.pfuclt.choices.ObjectLikelihood`).
+
+Observers are robot indices (0-based positions in ``meta.robots``), as in
+:class:`~occtrack.pfuclt.estimator.StepInput`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-OBJECT_LIKELIHOODS = ("product", "sum")
+from occtrack.pfuclt.choices import ObjectLikelihood, values
+
+OBJECT_LIKELIHOODS = values(ObjectLikelihood)
 
 
-def _combine(per_robot: np.ndarray, combine: str) -> np.ndarray:
+def _combine(per_robot: np.ndarray, combine: ObjectLikelihood) -> np.ndarray:
     """Log of the product (sum of logs) or of the sum (log-sum-exp) over axis 0."""
-    if combine == "product":
+    if combine == ObjectLikelihood.PRODUCT:
         return per_robot.sum(axis=0)
-    if combine == "sum":
+    if combine == ObjectLikelihood.SUM:
         top = per_robot.max(axis=0)
         return top + np.log(np.exp(per_robot - top).sum(axis=0))
     raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
 
 
-def landmark_loglik(robots: np.ndarray, robot_idx: np.ndarray, lm_xy: np.ndarray, z: np.ndarray,
-                    cov: np.ndarray) -> np.ndarray:
-    """Line 13: ``log w^{[m], r_n} = sum_l log p(z^{r_n, l} | x^{[m], r_n}, L_map)``.
+def landmark_loglik(
+    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray
+) -> np.ndarray:
+    """Line 13 (Eq. 13): ``log w^{[m], r_n} = sum_l log p(z^{r_n, l} | x^{[m], r_n}, L_map)``.
 
-    ``robots`` (M, N, 3) robot sub-particles; for K landmark observations: ``robot_idx`` (K,)
+    ``robots`` (M, N, 3) robot sub-particles; for K landmark observations: ``observer`` (K,)
     robot index n of the observer, ``lm_xy`` (K, 2) the landmark's map position, ``z`` (K, 2)
     the measured position in the robot frame, ``cov`` (K, 3) = (var_x, var_y, cov_xy).
     Returns (M, N); robots without observations get 0 (a neutral weight).
     """
     M, N, _ = robots.shape
     out = np.zeros((M, N))
-    if len(robot_idx) == 0:
+    if len(observer) == 0:
         return out
-    p = robots[:, robot_idx, :]  # (M, K, 3)
+    p = robots[:, observer, :]  # (M, K, 3)
     rx = lm_xy[:, 0] - p[..., 0]
     ry = lm_xy[:, 1] - p[..., 1]
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
@@ -50,28 +57,44 @@ def landmark_loglik(robots: np.ndarray, robot_idx: np.ndarray, lm_xy: np.ndarray
     det = vx * vy - cxy * cxy
     maha = (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / det
     # Summing per robot with a one-hot (K, N) product avoids a Python loop over robots.
-    onehot = np.zeros((len(robot_idx), N))
-    onehot[np.arange(len(robot_idx)), robot_idx] = 1.0
+    onehot = np.zeros((len(observer), N))
+    onehot[np.arange(len(observer)), observer] = 1.0
     return (-0.5 * maha) @ onehot
 
 
-def object_loglik_pairs(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
-                        var: np.ndarray, combine: str = "product") -> np.ndarray:
-    """Line 22 on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,)."""
-    per = np.zeros((max(len(robot_idx), 1), robots.shape[0]))
-    for j, n in enumerate(robot_idx):
+def object_loglik_pairs(
+    robots: np.ndarray,
+    object_particles: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    var: np.ndarray,
+    combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
+) -> np.ndarray:
+    """Line 22 (Eq. 14) on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,).
+
+    ``object_particles`` (M, 3); for J object observations ``observer`` (J,) robot indices,
+    ``z`` (J, 3) in the robot frame and ``var`` (J, 3) their variances.
+    """
+    per = np.zeros((max(len(observer), 1), robots.shape[0]))
+    for j, n in enumerate(observer):
         p = robots[:, n, :]
-        rx, ry = obj[:, 0] - p[:, 0], obj[:, 1] - p[:, 1]
+        rx, ry = object_particles[:, 0] - p[:, 0], object_particles[:, 1] - p[:, 1]
         c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
         ex = z[j, 0] - (c * rx + s * ry)
         ey = z[j, 1] - (c * ry - s * rx)
-        ez = z[j, 2] - obj[:, 2]
+        ez = z[j, 2] - object_particles[:, 2]
         per[j] = -0.5 * (ex * ex / var[j, 0] + ey * ey / var[j, 1] + ez * ez / var[j, 2])
     return _combine(per, combine)
 
 
-def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndarray, z: np.ndarray,
-                         var: np.ndarray, combine: str = "product") -> np.ndarray:
+def object_loglik_matrix(
+    robots: np.ndarray,
+    object_particles: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    var: np.ndarray,
+    combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
+) -> np.ndarray:
     """The (M, M) matrix ``LL[m, m'] = sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m'], O})`` (line 20).
 
     For robot pose (p, theta) and object o, the error in the robot frame is
@@ -85,13 +108,13 @@ def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndar
     """
     M = robots.shape[0]
     # Centre coordinates on the object cloud so the expanded form does not lose digits.
-    centre = obj.mean(axis=0)
-    o = obj - centre
+    centre = object_particles.mean(axis=0)
+    o = object_particles - centre
     if combine not in OBJECT_LIKELIHOODS:
         raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
-    per_robot = combine == "sum"
-    Gs = np.zeros((max(len(robot_idx), 1) if per_robot else 1, M, 8))
-    for j, n in enumerate(robot_idx):
+    per_robot = combine == ObjectLikelihood.SUM
+    Gs = np.zeros((max(len(observer), 1) if per_robot else 1, M, 8))
+    for j, n in enumerate(observer):
         G = Gs[j if per_robot else 0]
         p = robots[:, n, :]
         c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
@@ -124,4 +147,4 @@ def object_loglik_matrix(robots: np.ndarray, obj: np.ndarray, robot_idx: np.ndar
     F[:, 7] = o[:, 2] * o[:, 2]
     if not per_robot:
         return -0.5 * (Gs[0] @ F.T)
-    return _combine(-0.5 * (Gs @ F.T), "sum")
+    return _combine(-0.5 * (Gs @ F.T), ObjectLikelihood.SUM)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from occtrack.pfuclt.choices import DropKind
 from occtrack.pfuclt.dataset import Dataset
 
 
@@ -31,37 +32,43 @@ def _interp_truth(t_truth: np.ndarray, values: np.ndarray, t: np.ndarray, max_ga
     return out, valid
 
 
-def robot_errors(ds: Dataset, t: np.ndarray, robots: np.ndarray, drops=(), max_gap: float = 0.1) -> dict[int, np.ndarray]:
-    """Per robot id, the 2-D position errors at the iterations where they count."""
+def robot_errors(
+    ds: Dataset, t: np.ndarray, robots: np.ndarray, drops=(), max_gap: float = 0.1
+) -> dict[int, np.ndarray]:
+    """Per robot id, the 2-D position errors at the iterations where they count.
+
+    ``robots`` (T, N, 3) are estimated poses by robot index; ``drops`` are
+    :class:`~occtrack.pfuclt.drops.Drop` (a comm drop's interval is left out for its robot).
+    """
     out: dict[int, np.ndarray] = {}
     if ds.truth_robots is None:
         return out
     tr = ds.truth_robots
-    for n, rid in enumerate(ds.meta.robots):
-        rows = tr["robot"] == rid
+    for robot_index, robot_id in enumerate(ds.meta.robots):
+        rows = tr["robot"] == robot_id
         if not rows.any():
             continue
         truth, valid = _interp_truth(tr["t"][rows], np.column_stack([tr["x"][rows], tr["y"][rows]]), t, max_gap)
         for d in drops:
-            if d.kind == "comm" and d.robot == rid:
+            if d.kind == DropKind.COMM and d.robot_id == robot_id:
                 valid &= ~((t >= d.t0) & (t <= d.t1))
-        out[rid] = np.linalg.norm(robots[valid, n, :2] - truth[valid], axis=1)
+        out[robot_id] = np.linalg.norm(robots[valid, robot_index, :2] - truth[valid], axis=1)
     return out
 
 
-def target_visible(ds: Dataset, t: np.ndarray) -> np.ndarray:
+def object_visible(ds: Dataset, t: np.ndarray) -> np.ndarray:
     """Mask of iteration times at which some robot observes the object in ``ds``."""
-    return np.isin(t, ds.target_obs["t"])
+    return np.isin(t, ds.object_obs["t"])
 
 
-def target_errors(ds: Dataset, t: np.ndarray, target: np.ndarray, max_gap: float = 0.1) -> np.ndarray:
-    """3-D object errors at the iterations where some robot sees the object."""
-    if ds.truth_target is None:
+def object_errors(ds: Dataset, t: np.ndarray, object_position: np.ndarray, max_gap: float = 0.1) -> np.ndarray:
+    """3-D object errors at the iterations where some robot sees the object (``object_position`` (T, 3))."""
+    if ds.truth_object is None:
         return np.zeros(0)
-    tt = ds.truth_target
+    tt = ds.truth_object
     truth, valid = _interp_truth(tt["t"], np.column_stack([tt["x"], tt["y"], tt["z"]]), t, max_gap)
-    valid &= target_visible(ds, t)
-    return np.linalg.norm(target[valid] - truth[valid], axis=1)
+    valid &= object_visible(ds, t)
+    return np.linalg.norm(object_position[valid] - truth[valid], axis=1)
 
 
 def _median(x: np.ndarray):
@@ -87,12 +94,12 @@ def summarize(ds_full: Dataset, result, drops=(), info: dict | None = None) -> d
         errs = robot_errors(ds_full, result.t, result.robots, drops)
         summary["robot_error_median_m"] = {str(r): _median(e) for r, e in errs.items()}
         summary["robot_error_mean_m"] = {str(r): _mean(e) for r, e in errs.items()}
-    if ds_full.truth_target is not None:
-        e = target_errors(ds_full, result.t, result.target)
+    if ds_full.truth_object is not None:
+        e = object_errors(ds_full, result.t, result.object_position)
         summary["target_error_median_m"] = _median(e)
         summary["target_error_mean_m"] = _mean(e)
-    vis_t = np.unique(ds_full.target_obs["t"])
-    obs_t = np.unique(np.concatenate([ds_full.landmark_obs["t"], ds_full.target_obs["t"]]))
+    vis_t = np.unique(ds_full.object_obs["t"])
+    obs_t = np.unique(np.concatenate([ds_full.landmark_obs["t"], ds_full.object_obs["t"]]))
     summary["target_visible_fraction"] = float(len(vis_t) / len(obs_t)) if len(obs_t) else 0.0
     if info:
         summary.update(info)

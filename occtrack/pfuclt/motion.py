@@ -5,7 +5,7 @@ row. It is decomposed as in Probabilistic Robotics (Thrun et al. 2005, Table 5.6
 ``rot1 = atan2(dy, dx)``, ``trans = |(dx, dy)|``, ``rot2 = dtheta - rot1``, and each robot
 sub-particle draws its own noisy (rot1, trans, rot2).
 
-Two noise models are offered:
+Two noise models are offered (:class:`~occtrack.pfuclt.choices.OdometryModel`):
 
 - ``"variance"`` (default, the issue's and the textbook's): variances
   ``a1 rot1^2 + a2 trans^2``, ``a3 trans^2 + a4 (rot1^2 + rot2^2)``, ``a1 rot2^2 + a2 trans^2``.
@@ -19,8 +19,12 @@ from collections import deque
 
 import numpy as np
 
-ODOMETRY_MODELS = ("variance", "linear-std")
-OBJECT_MODELS = ("random-acceleration", "constant-velocity")
+from occtrack.pfuclt.choices import ObjectModel, OdometryModel, values
+
+ODOMETRY_MODELS = values(OdometryModel)
+OBJECT_MODELS = values(ObjectModel)
+#: The authors' linear-std alphas, used with ``linear-std`` when no alphas are given.
+AUTHORS_LINEAR_STD_ALPHAS = (0.015, 0.1, 0.5, 0.001)
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -51,15 +55,29 @@ def compose(rot1: np.ndarray, trans: np.ndarray, rot2: np.ndarray) -> np.ndarray
     return np.stack([trans * np.cos(rot1), trans * np.sin(rot1), wrap_angle(rot1 + rot2)], axis=-1)
 
 
-def odometry_std(rot1, trans, rot2, alphas: np.ndarray, model: str = "variance"):
+def team_alphas(meta, robot_ids, model: OdometryModel, alphas=None) -> np.ndarray:
+    """(N, 4) odometry alphas of the robots ``robot_ids``, in that order.
+
+    ``alphas`` given: the same for every robot; else the authors' for ``linear-std``, else
+    meta.json's ``odometry_noise`` of each robot id.
+    """
+    N = len(robot_ids)
+    if alphas is not None:
+        return np.tile(np.asarray(alphas, dtype=float), (N, 1))
+    if model == OdometryModel.LINEAR_STD:
+        return np.tile(np.asarray(AUTHORS_LINEAR_STD_ALPHAS), (N, 1))
+    return np.asarray([meta.odometry_noise[int(r)] for r in robot_ids], dtype=float)
+
+
+def odometry_std(rot1, trans, rot2, alphas: np.ndarray, model: OdometryModel = OdometryModel.VARIANCE):
     """Noise standard deviations of (rot1, trans, rot2); ``alphas`` (..., 4) broadcasts."""
     a = np.asarray(alphas, dtype=float)
     a1, a2, a3, a4 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    if model == "variance":
+    if model == OdometryModel.VARIANCE:
         s1 = np.sqrt(a1 * rot1**2 + a2 * trans**2)
         st = np.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2))
         s2 = np.sqrt(a1 * rot2**2 + a2 * trans**2)
-    elif model == "linear-std":
+    elif model == OdometryModel.LINEAR_STD:
         s1 = a1 * np.abs(rot1) + a2 * trans
         st = a3 * trans + a4 * np.abs(rot1 + rot2)
         s2 = a1 * np.abs(rot2) + a2 * trans
@@ -68,8 +86,9 @@ def odometry_std(rot1, trans, rot2, alphas: np.ndarray, model: str = "variance")
     return s1, st, s2
 
 
-def noisy_increment(d: np.ndarray, alphas: np.ndarray, model: str, rng: np.random.Generator,
-                    size: tuple[int, ...] = ()) -> np.ndarray:
+def noisy_increment(
+    d: np.ndarray, alphas: np.ndarray, model: OdometryModel, rng: np.random.Generator, size: tuple[int, ...] = ()
+) -> np.ndarray:
     """Draw noisy versions of increments ``d`` (K, 3): result ``size + (K, 3)``.
 
     This is ``sample_motion_model_odometry`` of Table 5.6 before it is applied to a pose;
@@ -94,9 +113,11 @@ def apply_rtr(poses: np.ndarray, rtr: np.ndarray) -> np.ndarray:
     return out
 
 
-def sample_odometry(poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model: str,
-                    rng: np.random.Generator) -> np.ndarray:
-    """Predict robot sub-particles ``poses`` (M, K, 3) with increments ``d`` (K, 3) (line 7).
+def sample_odometry(
+    poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model: OdometryModel, rng: np.random.Generator
+) -> np.ndarray:
+    """Line 7, ``sample_robot_motion_model``: predict robot sub-particles ``poses`` (M, K, 3) of K
+    robots with their increments ``d`` (K, 3) (Eq. 9, one robot's line each).
 
     ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise.
     """
@@ -104,15 +125,21 @@ def sample_odometry(poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model:
     return apply_rtr(poses, rtr)
 
 
-def random_acceleration(obj: np.ndarray, dt: float, accel_std: float, rng: np.random.Generator,
-                        velocity: np.ndarray | None = None) -> np.ndarray:
-    """Object prediction (line 9): ``x += v dt + a dt^2 / 2`` with ``a ~ N(0, accel_std^2)`` per axis.
+def random_acceleration(
+    object_particles: np.ndarray,
+    dt: float,
+    accel_std: float,
+    rng: np.random.Generator,
+    velocity: np.ndarray | None = None,
+) -> np.ndarray:
+    """Line 9, ``sample_object_motion_model`` (Eq. 9's last line): ``x += v dt + a dt^2 / 2`` with
+    ``a ~ N(0, accel_std^2)`` per axis, for object sub-particles (M, 3).
 
     Without ``velocity`` this is the paper's simulation model (Section V: "adding a zero mean
     Gaussian acceleration"); with it, the real-data model of Section VI (constant velocity
     plus Gaussian acceleration).
     """
-    out = obj + (0.5 * accel_std * dt * dt) * rng.standard_normal(obj.shape)
+    out = object_particles + (0.5 * accel_std * dt * dt) * rng.standard_normal(object_particles.shape)
     if velocity is not None:
         out += np.asarray(velocity, dtype=float) * dt
     return out

@@ -17,9 +17,7 @@ def sort_descending(robots: np.ndarray, logw: np.ndarray) -> tuple[np.ndarray, n
     The sort is stable, so a robot with equal (neutral) weights keeps its order.
     """
     order = np.argsort(-logw, axis=0, kind="stable")
-    return (np.take_along_axis(robots, order[:, :, None], axis=0),
-            np.take_along_axis(logw, order, axis=0),
-            order)
+    return (np.take_along_axis(robots, order[:, :, None], axis=0), np.take_along_axis(logw, order, axis=0), order)
 
 
 def greedy_swap(ll: np.ndarray) -> np.ndarray:

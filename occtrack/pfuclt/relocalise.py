@@ -24,14 +24,15 @@ import numpy as np
 from occtrack.pfuclt.motion import wrap_angle
 
 
-def lost_robots(logw: np.ndarray, lm_robot: np.ndarray, threshold: float) -> np.ndarray:
-    """Indices of robots whose best sub-particle has Mahalanobis^2 > ``threshold`` per observation.
+def lost_robots(logw: np.ndarray, landmark_observer: np.ndarray, threshold: float) -> np.ndarray:
+    """Robot indices of the robots whose best sub-particle has Mahalanobis^2 > ``threshold`` per observation.
 
     ``logw`` (M, N) is line 13's log landmark likelihood, ``-0.5`` times the summed Mahalanobis
-    distances squared, so ``-2 max_m logw[m, n]`` is robot n's best total.
+    distances squared, so ``-2 max_m logw[m, n]`` is robot n's best total; ``landmark_observer``
+    (K,) is the robot index of each landmark observation.
     """
     N = logw.shape[1]
-    counts = np.bincount(lm_robot, minlength=N)
+    counts = np.bincount(landmark_observer, minlength=N)
     best = -2.0 * logw.max(axis=0)
     return np.flatnonzero((counts > 0) & (best > threshold * np.maximum(counts, 1)))
 
@@ -51,8 +52,9 @@ def _place(lm: np.ndarray, z: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.column_stack([lm[:, 0] - (c * z[:, 0] - s * z[:, 1]), lm[:, 1] - (s * z[:, 0] + c * z[:, 1])])
 
 
-def reset_poses(current: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray,
-                heading_std: float, rng: np.random.Generator) -> np.ndarray:
+def reset_poses(
+    current: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray, heading_std: float, rng: np.random.Generator
+) -> np.ndarray:
     """New poses (k, 3) for ``current`` sub-particles (k, 3) from K landmark observations of one robot.
 
     ``lm_xy`` (K, 2) map positions, ``z`` (K, 2) observations in the robot frame, ``cov`` (K, 3).
@@ -69,7 +71,7 @@ def reset_poses(current: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.n
         zz = _noisy(np.repeat(z, k, axis=0), np.repeat(cov, k, axis=0), rng)
         return np.column_stack([_place(np.repeat(lm_xy, k, axis=0), zz, theta), theta])
     a = rng.integers(K, size=k)
-    b = (a + rng.integers(1, K, size=k)) % K          # a second, distinct observation
+    b = (a + rng.integers(1, K, size=k)) % K  # a second, distinct observation
     za, zb = _noisy(z[a], cov[a], rng), _noisy(z[b], cov[b], rng)
     dl, dz = lm_xy[b] - lm_xy[a], zb - za
     theta = wrap_angle(np.arctan2(dl[:, 1], dl[:, 0]) - np.arctan2(dz[:, 1], dz[:, 0]))

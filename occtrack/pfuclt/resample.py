@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-RESAMPLERS = ("low-variance", "multinomial", "keep-best-half")
+from occtrack.pfuclt.choices import Resampling, values
+
+RESAMPLERS = values(Resampling)
 
 
 def _cumulative(w: np.ndarray) -> np.ndarray:
@@ -46,12 +48,12 @@ def keep_best_half(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.concatenate([best, drawn])
 
 
-def resample(w: np.ndarray, rng: np.random.Generator, method: str = "low-variance") -> np.ndarray:
-    """Indices of the particles that survive, for normalised weights ``w``."""
-    if method == "low-variance":
+def resample(w: np.ndarray, rng: np.random.Generator, method: Resampling = Resampling.LOW_VARIANCE) -> np.ndarray:
+    """Line 26: indices of the particles that survive, for normalised weights ``w``."""
+    if method == Resampling.LOW_VARIANCE:
         return low_variance(w, rng)
-    if method == "multinomial":
+    if method == Resampling.MULTINOMIAL:
         return multinomial(w, rng)
-    if method == "keep-best-half":
+    if method == Resampling.KEEP_BEST_HALF:
         return keep_best_half(w, rng)
     raise ValueError(f"unknown resampling method {method!r}; choose one of {RESAMPLERS}")

@@ -6,7 +6,8 @@ the target moves along its scenario trajectory; the EKF predicts with the same c
 every camera-body pair that is truly visible (inside the frustum and in no shadow, at the
 true positions) yields a measurement with noise ``R(d_true)``; the EKF fuses them one by one
 with binary availability (Eq. 5, Sec. III-D: "the state estimation EKF step remains as
-defined previously").
+defined previously"); the target's estimate is then kept inside the scenario's workspace
+(:func:`occtrack.tracking.bound_to_workspace`; a random-walk target is reflected at its walls).
 
 Random streams. A run's seed feeds one :class:`numpy.random.SeedSequence` spawned into
 independent generators for the trajectory, the initial estimate, the motion noise, the
@@ -26,6 +27,7 @@ from occtrack.belief import initial_covariance, predict, update
 from occtrack.models import TeamModel
 from occtrack.scenario import Scenario
 from occtrack.sim.trajectories import target_states
+from occtrack.tracking import Workspace, bound_to_workspace
 from occtrack.visibility import true_visibility
 
 
@@ -47,6 +49,8 @@ class RunLog:
     statuses: list[str] = field(default_factory=list)
     iterations: np.ndarray | None = None
     measurement_labels: tuple[str, ...] = ()  # columns of ``visible``, e.g. "q1->target"
+    lost_std: float = 0.15  # m, the scenario's loss criterion (occtrack.tracking)
+    found_std: float = 0.1  # m
 
     @property
     def steps(self) -> int:
@@ -69,7 +73,7 @@ class RunLog:
 def _streams(seed: int) -> dict[str, np.random.Generator]:
     names = ("trajectory", "initial", "motion", "measurement", "planner")
     children = np.random.SeedSequence(seed).spawn(len(names))
-    return {name: np.random.default_rng(child) for name, child in zip(names, children)}
+    return {name: np.random.default_rng(child) for name, child in zip(names, children, strict=True)}
 
 
 def planner_rng(seed: int) -> np.random.Generator:
@@ -91,7 +95,8 @@ def simulate(
     n = layout.n_quads
     rng = _streams(seed)
 
-    target = target_states(scenario.trajectory, steps, scenario.dt, rng["trajectory"])
+    workspace = Workspace.from_bounds(scenario.tracking.workspace)
+    target = target_states(scenario.trajectory, steps, scenario.dt, rng["trajectory"], workspace)
     truth = np.zeros(layout.dim)
     truth[layout.quads] = np.asarray(scenario.quadrotors.start_positions(), dtype=float).reshape(-1)
     truth[layout.target] = target[0]
@@ -112,6 +117,8 @@ def simulate(
         visible=np.zeros((steps, len(model.measurements)), dtype=bool),
         iterations=np.zeros(steps, dtype=int),
         measurement_labels=tuple(m.label for m in model.measurements),
+        lost_std=scenario.tracking.lost_std,
+        found_std=scenario.tracking.found_std,
     )
     _record(log, 0, model, truth, mean, cov)
     planner.reset()
@@ -136,6 +143,7 @@ def simulate(
             variance = model.noise_variance(model.distance_sq(truth, measurement))
             z = measurement.H @ truth + rng["measurement"].normal(0.0, np.sqrt(variance), 3)
             mean, cov = update(model, mean, cov, measurement, 1.0, z)
+        mean, cov = bound_to_workspace(mean, cov, layout.target, workspace)
         _record(log, k + 1, model, truth, mean, cov)
         if on_step is not None:
             on_step(k)

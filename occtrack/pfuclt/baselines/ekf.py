@@ -22,6 +22,9 @@ variances inflated by ``(speed x gap)^2`` and ``(turn rate x gap)^2``; when the 
 after ``object_lost_after`` s unseen, the object block is re-initialised at the first
 observation (mapped through the observer's current pose) with ``reinit_std`` and its
 cross-covariances zeroed, since an EKF would otherwise trust a stale object estimate.
+
+Robots are robot indices (0-based positions in ``meta.robots``) throughout; it implements the
+:class:`~occtrack.pfuclt.estimator.Estimator` protocol.
 """
 
 from __future__ import annotations
@@ -30,21 +33,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from occtrack.pfuclt.filter import AUTHORS_LINEAR_STD_ALPHAS, StepInput, StepResult
-from occtrack.pfuclt.motion import ODOMETRY_MODELS, decompose, odometry_std, wrap_angle
+from occtrack.pfuclt.choices import ObjectModel, OdometryModel, parse_choice, values
+from occtrack.pfuclt.estimator import StepInput, StepResult
+from occtrack.pfuclt.motion import decompose, odometry_std, team_alphas, wrap_angle
 
-EKF_OBJECT_MODELS = ("random-acceleration", "constant-velocity")
+EKF_OBJECT_MODELS = values(ObjectModel)
 
 
 @dataclass(frozen=True)
 class EKFSettings:
-    """Joint EKF settings (SI units)."""
+    """Joint EKF settings (SI units); the choice fields accept their strings."""
 
-    odometry_model: str = "variance"
+    odometry_model: OdometryModel = OdometryModel.VARIANCE
     """``variance`` (Table 5.6 with the dataset's alphas) or ``linear-std`` (the authors' code)."""
     odometry_alphas: tuple[float, float, float, float] | None = None
     """Alphas for every robot instead of meta.json's."""
-    object_model: str = "random-acceleration"
+    object_model: ObjectModel = ObjectModel.RANDOM_ACCELERATION
     """``random-acceleration`` (position only, as the PFs) or ``constant-velocity`` (with velocity)."""
     accel_std: float | None = None
     """Object acceleration std per axis, m/s^2; ``None`` uses meta.json's ``target_accel_std``."""
@@ -62,10 +66,8 @@ class EKFSettings:
     """Std, m, of the re-initialised object position."""
 
     def __post_init__(self):
-        if self.odometry_model not in ODOMETRY_MODELS:
-            raise ValueError(f"unknown odometry model {self.odometry_model!r}; choose one of {ODOMETRY_MODELS}")
-        if self.object_model not in EKF_OBJECT_MODELS:
-            raise ValueError(f"unknown EKF object model {self.object_model!r}; choose one of {EKF_OBJECT_MODELS}")
+        object.__setattr__(self, "odometry_model", parse_choice(OdometryModel, self.odometry_model, "odometry model"))
+        object.__setattr__(self, "object_model", parse_choice(ObjectModel, self.object_model, "EKF object model"))
 
 
 def odometry_jacobians(pose: np.ndarray, d: np.ndarray):
@@ -79,31 +81,34 @@ def odometry_jacobians(pose: np.ndarray, d: np.ndarray):
     return new, G, V, (float(rot1), float(trans), float(rot2))
 
 
-def observation_model(x: np.ndarray, N: int, landmarks: np.ndarray, lm_robot, tg_robot):
+def observation_model(x: np.ndarray, N: int, landmarks: np.ndarray, landmark_observer, object_observer):
     """Stacked predicted observations h(x) and Jacobian H for landmark then object rows.
 
-    ``landmarks`` (K, 2) are the map positions of the K landmark observations.
+    ``landmarks`` (K, 2) are the map positions of the K landmark observations, ``landmark_observer``
+    (K,) and ``object_observer`` (J,) the robot indices of the observers.
     """
-    K, J = len(lm_robot), len(tg_robot)
+    K, J = len(landmark_observer), len(object_observer)
     n_state = len(x)
     h = np.empty(2 * K + 3 * J)
     H = np.zeros((len(h), n_state))
     o = 3 * N
-    for rows, idx, pts, is_obj in ((np.arange(K), np.asarray(lm_robot, dtype=int), landmarks, False),
-                                   (np.arange(J), np.asarray(tg_robot, dtype=int), None, True)):
+    for rows, idx, pts, is_object in (
+        (np.arange(K), np.asarray(landmark_observer, dtype=int), landmarks, False),
+        (np.arange(J), np.asarray(object_observer, dtype=int), None, True),
+    ):
         if len(rows) == 0:
             continue
         px, py, th = x[3 * idx], x[3 * idx + 1], x[3 * idx + 2]
-        tx, ty = (np.full(len(idx), x[o]), np.full(len(idx), x[o + 1])) if is_obj else (pts[:, 0], pts[:, 1])
+        tx, ty = (np.full(len(idx), x[o]), np.full(len(idx), x[o + 1])) if is_object else (pts[:, 0], pts[:, 1])
         dx, dy = tx - px, ty - py
         c, s = np.cos(th), np.sin(th)
         hx, hy = c * dx + s * dy, -s * dx + c * dy
-        width, base = (3, 2 * K) if is_obj else (2, 0)
+        width, base = (3, 2 * K) if is_object else (2, 0)
         r = base + width * rows
         h[r], h[r + 1] = hx, hy
         H[r, 3 * idx], H[r, 3 * idx + 1], H[r, 3 * idx + 2] = -c, -s, hy
         H[r + 1, 3 * idx], H[r + 1, 3 * idx + 1], H[r + 1, 3 * idx + 2] = s, -c, -hx
-        if is_obj:
+        if is_object:
             H[r, o], H[r, o + 1] = c, s
             H[r + 1, o], H[r + 1, o + 1] = -s, c
             h[r + 2] = x[o + 2]
@@ -111,16 +116,16 @@ def observation_model(x: np.ndarray, N: int, landmarks: np.ndarray, lm_robot, tg
     return h, H
 
 
-def measurement_covariance(lm_cov: np.ndarray, tg_var: np.ndarray) -> np.ndarray:
+def measurement_covariance(landmark_cov: np.ndarray, object_var: np.ndarray) -> np.ndarray:
     """Block-diagonal R for the stacked rows of :func:`observation_model`."""
-    K, J = len(lm_cov), len(tg_var)
+    K, J = len(landmark_cov), len(object_var)
     R = np.zeros((2 * K + 3 * J, 2 * K + 3 * J))
     k = 2 * np.arange(K)
-    R[k, k], R[k + 1, k + 1] = lm_cov[:, 0], lm_cov[:, 1]
-    R[k, k + 1] = R[k + 1, k] = lm_cov[:, 2]
+    R[k, k], R[k + 1, k + 1] = landmark_cov[:, 0], landmark_cov[:, 1]
+    R[k, k + 1] = R[k + 1, k] = landmark_cov[:, 2]
     j = 2 * K + 3 * np.arange(J)
     for a in range(3):
-        R[j + a, j + a] = tg_var[:, a]
+        R[j + a, j + a] = object_var[:, a]
     return R
 
 
@@ -134,19 +139,24 @@ class JointEKF:
         self.field = np.asarray(meta.field, dtype=float)
         self._lm_ids = np.asarray(sorted(landmarks), dtype=np.int64)
         self._lm_xy = np.asarray([landmarks[i] for i in self._lm_ids], dtype=float).reshape(-1, 2)
-        if settings.odometry_alphas is not None:
-            self.alphas = np.tile(np.asarray(settings.odometry_alphas, dtype=float), (N, 1))
-        elif settings.odometry_model == "linear-std":
-            self.alphas = np.tile(np.asarray(AUTHORS_LINEAR_STD_ALPHAS), (N, 1))
-        else:
-            self.alphas = np.asarray([meta.odometry_noise[r] for r in self.robot_ids], dtype=float)
-        self.accel_std = meta.target_accel_std if settings.accel_std is None else float(settings.accel_std)
-        self.cv = settings.object_model == "constant-velocity"
-        n_obj = 6 if self.cv else 3
-        self.x = np.concatenate([np.asarray([meta.initial_poses[r] for r in self.robot_ids], dtype=float).ravel(),
-                                 np.asarray(meta.initial_target, dtype=float), np.zeros(n_obj - 3)])
-        var = np.concatenate([np.tile(np.square(meta.initial_pose_std), N), np.square(meta.initial_target_std),
-                              np.full(n_obj - 3, settings.velocity_std**2)])
+        self.alphas = team_alphas(meta, self.robot_ids, settings.odometry_model, settings.odometry_alphas)
+        self.accel_std = meta.object_accel_std if settings.accel_std is None else float(settings.accel_std)
+        self.cv = settings.object_model == ObjectModel.CONSTANT_VELOCITY
+        n_object = 6 if self.cv else 3
+        self.x = np.concatenate(
+            [
+                np.asarray([meta.initial_poses[r] for r in self.robot_ids], dtype=float).ravel(),
+                np.asarray(meta.initial_object, dtype=float),
+                np.zeros(n_object - 3),
+            ]
+        )
+        var = np.concatenate(
+            [
+                np.tile(np.square(meta.initial_pose_std), N),
+                np.square(meta.initial_object_std),
+                np.full(n_object - 3, settings.velocity_std**2),
+            ]
+        )
         self.P = np.diag(var)
         self.t = float(t0)
         self.last_odometry = np.full(N, float(t0))
@@ -154,7 +164,9 @@ class JointEKF:
 
     # ------------------------------------------------------------------ prediction
 
-    def _predict_robot(self, n: int, d: np.ndarray) -> None:
+    def _predict_robot(self, robot_index: int, d: np.ndarray) -> None:
+        """EKF prediction of one robot's pose block by its odometry increment ``d``."""
+        n = robot_index
         b = slice(3 * n, 3 * n + 3)
         new, G, V, (rot1, trans, rot2) = odometry_jacobians(self.x[b], d)
         s1, st, s2 = odometry_std(rot1, trans, rot2, self.alphas[n], self.settings.odometry_model)
@@ -165,9 +177,9 @@ class JointEKF:
         self.P[:, b] = self.P[:, b] @ G.T
         self.P[b, b] += Q
 
-    def _inflate_lost_robot(self, n: int, gap: float) -> None:
+    def _inflate_lost_robot(self, robot_index: int, gap: float) -> None:
         s = self.settings
-        b = 3 * n
+        b = 3 * robot_index
         self.P[b, b] += (s.robot_max_speed * gap) ** 2
         self.P[b + 1, b + 1] += (s.robot_max_speed * gap) ** 2
         self.P[b + 2, b + 2] += min(s.robot_max_turn_rate * gap, np.pi) ** 2
@@ -178,7 +190,7 @@ class JointEKF:
         o = 3 * self.N
         q = self.accel_std**2
         if not self.cv:
-            self.P[o:o + 3, o:o + 3] += np.eye(3) * (0.25 * q * dt**4)
+            self.P[o : o + 3, o : o + 3] += np.eye(3) * (0.25 * q * dt**4)
             return
         F = np.eye(6)
         F[:3, 3:] = dt * np.eye(3)
@@ -191,23 +203,23 @@ class JointEKF:
 
     def _reinit_object(self, inp: StepInput) -> None:
         """Object block re-initialised at the first observation of this step, uncorrelated."""
-        n = int(inp.tg_robot[0])
-        px, py, th = self.x[3 * n:3 * n + 3]
-        zx, zy, zz = inp.tg_z[0]
+        n = int(inp.object_observer[0])
+        px, py, th = self.x[3 * n : 3 * n + 3]
+        zx, zy, zz = inp.object_z[0]
         c, s = np.cos(th), np.sin(th)
         o = 3 * self.N
-        self.x[o:o + 3] = [px + c * zx - s * zy, py + s * zx + c * zy, zz]
+        self.x[o : o + 3] = [px + c * zx - s * zy, py + s * zx + c * zy, zz]
         if self.cv:
-            self.x[o + 3:] = 0.0
+            self.x[o + 3 :] = 0.0
         self.P[o:, :] = 0.0
         self.P[:, o:] = 0.0
-        self.P[o:o + 3, o:o + 3] = np.eye(3) * self.settings.reinit_std**2
+        self.P[o : o + 3, o : o + 3] = np.eye(3) * self.settings.reinit_std**2
         if self.cv:
-            self.P[o + 3:, o + 3:] = np.eye(3) * self.settings.velocity_std**2
+            self.P[o + 3 :, o + 3 :] = np.eye(3) * self.settings.velocity_std**2
 
-    def _landmark_xy(self, lm_id: np.ndarray) -> np.ndarray:
-        pos = np.minimum(np.searchsorted(self._lm_ids, lm_id), max(len(self._lm_ids) - 1, 0))
-        if len(lm_id) and (len(self._lm_ids) == 0 or np.any(self._lm_ids[pos] != lm_id)):
+    def _landmark_xy(self, landmark_id: np.ndarray) -> np.ndarray:
+        pos = np.minimum(np.searchsorted(self._lm_ids, landmark_id), max(len(self._lm_ids) - 1, 0))
+        if len(landmark_id) and (len(self._lm_ids) == 0 or np.any(self._lm_ids[pos] != landmark_id)):
             raise ValueError("landmark observation of a landmark that is not in the map")
         return self._lm_xy[pos]
 
@@ -215,20 +227,27 @@ class JointEKF:
 
     def update(self, inp: StepInput) -> None:
         """One stacked EKF update with every landmark and object observation of ``inp``."""
-        z = np.concatenate([np.asarray(inp.lm_z, dtype=float).ravel(), np.asarray(inp.tg_z, dtype=float).ravel()])
-        h, H = observation_model(self.x, self.N, self._landmark_xy(inp.lm_id), inp.lm_robot, inp.tg_robot)
-        R = measurement_covariance(np.asarray(inp.lm_cov, dtype=float).reshape(-1, 3),
-                                   np.asarray(inp.tg_var, dtype=float).reshape(-1, 3))
+        z = np.concatenate(
+            [np.asarray(inp.landmark_z, dtype=float).ravel(), np.asarray(inp.object_z, dtype=float).ravel()]
+        )
+        h, H = observation_model(
+            self.x, self.N, self._landmark_xy(inp.landmark_id), inp.landmark_observer, inp.object_observer
+        )
+        R = measurement_covariance(
+            np.asarray(inp.landmark_cov, dtype=float).reshape(-1, 3),
+            np.asarray(inp.object_var, dtype=float).reshape(-1, 3),
+        )
         PHt = self.P @ H.T
         S = H @ PHt + R
-        K = np.linalg.solve(S, PHt.T).T            # K = P H^T S^-1 (S is symmetric)
+        K = np.linalg.solve(S, PHt.T).T  # K = P H^T S^-1 (S is symmetric)
         self.x += K @ (z - h)
-        self.x[2:3 * self.N:3] = wrap_angle(self.x[2:3 * self.N:3])
+        self.x[2 : 3 * self.N : 3] = wrap_angle(self.x[2 : 3 * self.N : 3])
         A = np.eye(len(self.x)) - K @ H
-        self.P = A @ self.P @ A.T + K @ R @ K.T     # Joseph form keeps P symmetric positive
+        self.P = A @ self.P @ A.T + K @ R @ K.T  # Joseph form keeps P symmetric positive
         self.P = 0.5 * (self.P + self.P.T)
 
     def step(self, inp: StepInput) -> StepResult:
+        """Predict the robots whose odometry arrived and the object, then one update with every observation."""
         t = float(inp.t)
         self._predict_object(t - self.t)
         self.t = t
@@ -243,11 +262,11 @@ class JointEKF:
             self._predict_robot(n, np.asarray(d, dtype=float))
         updated = inp.has_observations
         if updated:
-            seen = len(inp.tg_robot) > 0
+            seen = len(inp.object_observer) > 0
             if seen and t - self.last_seen > self.settings.object_lost_after:
                 self._reinit_object(inp)
             self.update(inp)
             if seen:
                 self.last_seen = t
         o = 3 * self.N
-        return StepResult(t, self.x[:o].reshape(self.N, 3).copy(), self.x[o:o + 3].copy(), updated)
+        return StepResult(t, self.x[:o].reshape(self.N, 3).copy(), self.x[o : o + 3].copy(), updated)

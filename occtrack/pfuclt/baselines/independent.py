@@ -32,41 +32,68 @@ import dataclasses
 
 import numpy as np
 
+from occtrack.pfuclt.choices import Fusion, parse_choice, values
 from occtrack.pfuclt.dataset import Dataset
-from occtrack.pfuclt.filter import PFUCLT, FilterSettings, StepInput, StepResult
+from occtrack.pfuclt.estimator import StepInput, StepResult
+from occtrack.pfuclt.filter import PFUCLT, FilterSettings
+from occtrack.pfuclt.metrics import object_errors
+from occtrack.pfuclt.stepping import run_stepper, start_time
 
-FUSIONS = ("average", "weight-sum", "inverse-trace", "best", "best-inverse-trace")
+FUSIONS = values(Fusion)
+#: Fusions weighted by the robots' particle weight sums; the others use the inverse trace.
+_WEIGHT_SUM_FUSIONS = (Fusion.WEIGHT_SUM, Fusion.BEST)
+#: Fusions that take one robot's estimate instead of a weighted mean.
+_BEST_FUSIONS = (Fusion.BEST, Fusion.BEST_INVERSE_TRACE)
 
 
-def _single(meta, rid: int):
-    """The dataset's meta restricted to the one-robot team (rid,)."""
-    return dataclasses.replace(meta, robots=(rid,), odometry_noise={rid: meta.odometry_noise[rid]},
-                               initial_poses={rid: meta.initial_poses[rid]})
+def _single(meta, robot_id: int):
+    """The dataset's meta restricted to the one-robot team (robot_id,)."""
+    return dataclasses.replace(
+        meta,
+        robots=(robot_id,),
+        odometry_noise={robot_id: meta.odometry_noise[robot_id]},
+        initial_poses={robot_id: meta.initial_poses[robot_id]},
+    )
 
 
-def _own(inp: StepInput, n: int) -> StepInput:
-    """Robot n's own rows of a step, with n renumbered to index 0."""
-    lm = inp.lm_robot == n
-    tg = inp.tg_robot == n
-    return StepInput(t=inp.t, odometry=[(0, d) for k, d in inp.odometry if k == n],
-                     lm_robot=np.zeros(int(lm.sum()), dtype=np.int64), lm_id=inp.lm_id[lm], lm_z=inp.lm_z[lm],
-                     lm_cov=inp.lm_cov[lm], tg_robot=np.zeros(int(tg.sum()), dtype=np.int64), tg_z=inp.tg_z[tg],
-                     tg_var=inp.tg_var[tg])
+def _own(inp: StepInput, robot_index: int) -> StepInput:
+    """The rows of a step observed by one robot, that robot renumbered to robot index 0."""
+    lm = inp.landmark_observer == robot_index
+    ob = inp.object_observer == robot_index
+    return StepInput(
+        t=inp.t,
+        odometry=[(0, d) for k, d in inp.odometry if k == robot_index],
+        landmark_observer=np.zeros(int(lm.sum()), dtype=np.int64),
+        landmark_id=inp.landmark_id[lm],
+        landmark_z=inp.landmark_z[lm],
+        landmark_cov=inp.landmark_cov[lm],
+        object_observer=np.zeros(int(ob.sum()), dtype=np.int64),
+        object_z=inp.object_z[ob],
+        object_var=inp.object_var[ob],
+    )
 
 
 class IndependentPFs:
-    """N single-robot filters stepped side by side; records what every fusion method needs."""
+    """N single-robot filters stepped side by side; records what every fusion method needs (an Estimator)."""
 
-    def __init__(self, meta, landmarks, settings: FilterSettings, rng: np.random.Generator, t0: float = 0.0,
-                 fusion: str = "average"):
-        if fusion not in FUSIONS:
-            raise ValueError(f"unknown fusion {fusion!r}; choose one of {FUSIONS}")
+    def __init__(
+        self,
+        meta,
+        landmarks,
+        settings: FilterSettings,
+        rng: np.random.Generator,
+        t0: float = 0.0,
+        fusion: Fusion | str = Fusion.AVERAGE,
+    ):
+        fusion = parse_choice(Fusion, fusion, "fusion")
         if settings.rearrange:
             settings = dataclasses.replace(settings, rearrange=False)
         self.fusion = fusion
         # One child generator per robot: the filters are independent, as on separate robots.
-        self.filters = [PFUCLT(_single(meta, rid), landmarks, settings, child, t0)
-                        for rid, child in zip(meta.robots, rng.spawn(len(meta.robots)))]
+        self.filters = [
+            PFUCLT(_single(meta, robot_id), landmarks, settings, child, t0)
+            for robot_id, child in zip(meta.robots, rng.spawn(len(meta.robots)), strict=True)
+        ]
         N = len(self.filters)
         self.log_w = np.full(N, -np.inf)
         """Per robot: log of its mean unnormalised weight at its latest object sighting."""
@@ -77,37 +104,37 @@ class IndependentPFs:
         self.inv_traces: list[np.ndarray] = []
 
     def step(self, inp: StepInput) -> StepResult:
+        """Step every robot's filter with its own rows, then fuse their object estimates."""
         N = len(self.filters)
         robots, objects = np.empty((N, 3)), np.empty((N, 3))
         updated = False
         for n, pf in enumerate(self.filters):
             own = _own(inp, n)
             res = pf.step(own)
-            robots[n], objects[n] = res.robots[0], res.target
+            robots[n], objects[n] = res.robots[0], res.object_position
             updated |= res.updated
-            if len(own.tg_robot):
+            if len(own.object_observer):
                 self.log_w[n] = pf.log_weight_mean
                 # Information of the observation; several rows in one step: the last one.
-                self.inv_trace[n] = float(np.sum(1.0 / own.tg_var[-1]))
+                self.inv_trace[n] = float(np.sum(1.0 / own.object_var[-1]))
         self.objects.append(objects)
         self.log_ws.append(self.log_w.copy())
         self.inv_traces.append(self.inv_trace.copy())
-        target = fuse(objects[None], self.log_w[None], self.inv_trace[None], self.fusion)[0]
-        return StepResult(inp.t, robots, target, updated)
+        fused = fuse(objects[None], self.log_w[None], self.inv_trace[None], self.fusion)[0]
+        return StepResult(inp.t, robots, fused, updated)
 
 
-def fuse(objects: np.ndarray, log_w: np.ndarray, inv_trace: np.ndarray, method: str) -> np.ndarray:
+def fuse(objects: np.ndarray, log_w: np.ndarray, inv_trace: np.ndarray, method: Fusion | str) -> np.ndarray:
     """Fused object estimates (T, 3) from per-robot estimates ``objects`` (T, N, 3) (Section V-A).
 
     ``log_w`` (T, N) is log of each robot's weight sum (``-inf``: never saw the object) and
     ``inv_trace`` (T, N) its latest observation's Tr(Sigma^-1) (0: never saw it).
     """
-    if method not in FUSIONS:
-        raise ValueError(f"unknown fusion {method!r}; choose one of {FUSIONS}")
+    method = parse_choice(Fusion, method, "fusion")
     T, N, _ = objects.shape
-    if method == "average":
+    if method == Fusion.AVERAGE:
         return objects.mean(axis=1)
-    if method in ("weight-sum", "best"):
+    if method in _WEIGHT_SUM_FUSIONS:
         finite = np.isfinite(log_w)
         top = np.where(finite, log_w, -np.inf).max(axis=1, keepdims=True)
         top = np.where(np.isfinite(top), top, 0.0)
@@ -116,8 +143,8 @@ def fuse(objects: np.ndarray, log_w: np.ndarray, inv_trace: np.ndarray, method: 
         w = np.asarray(inv_trace, dtype=float).copy()
     total = w.sum(axis=1)
     none = total <= 0.0
-    w[none] = 1.0                                   # nobody saw it yet: fall back to the average
-    if method.startswith("best"):
+    w[none] = 1.0  # nobody saw it yet: fall back to the average
+    if method in _BEST_FUSIONS:
         pick = np.argmax(w, axis=1)
         out = objects[np.arange(T), pick]
         out[none] = objects[none].mean(axis=1)
@@ -125,33 +152,37 @@ def fuse(objects: np.ndarray, log_w: np.ndarray, inv_trace: np.ndarray, method: 
     return np.einsum("tn,tnk->tk", w, objects) / w.sum(axis=1, keepdims=True)
 
 
-def run_independent(ds: Dataset, settings: FilterSettings, seed: int, fusion: str = "average", *,
-                    progress: bool = False):
-    """Run the N independent filters over ``ds``; the result's target is fused with ``fusion``.
+def run_independent(
+    ds: Dataset, settings: FilterSettings, seed: int, fusion: Fusion | str = Fusion.AVERAGE, *, progress: bool = False
+):
+    """Run the N independent filters over ``ds``; the result's object position is fused with ``fusion``.
 
     ``result.info`` holds ``objects`` (T, N, 3), ``log_w`` and ``inv_trace`` (T, N), so every
     fusion can be recomputed with :func:`fuse` from one run (the experiments do so).
     """
-    from occtrack.pfuclt.runner import run_stepper, start_time
-
     est = IndependentPFs(ds.meta, ds.landmark_xy(), settings, np.random.default_rng(seed), start_time(ds), fusion)
     result = run_stepper(ds, est, progress=progress, desc="independent")
-    result.info.update(fusion=fusion, objects=np.asarray(est.objects).reshape(-1, len(ds.meta.robots), 3),
-                       log_w=np.asarray(est.log_ws), inv_trace=np.asarray(est.inv_traces))
+    result.info.update(
+        fusion=fusion,
+        objects=np.asarray(est.objects).reshape(-1, len(ds.meta.robots), 3),
+        log_w=np.asarray(est.log_ws),
+        inv_trace=np.asarray(est.inv_traces),
+    )
     return result
 
 
-def independent_summary(ds_full: Dataset, result, fusion: str) -> dict:
+def independent_summary(ds_full: Dataset, result, fusion: Fusion | str) -> dict:
     """Summary keys of the ``independent`` method: the fusion used and every fusion's object error."""
-    from occtrack.pfuclt.metrics import target_errors
-
     by = {}
-    if ds_full.truth_target is not None:
+    if ds_full.truth_object is not None:
         for f in FUSIONS:
-            e = target_errors(ds_full, result.t, fuse(result.info["objects"], result.info["log_w"],
-                                                      result.info["inv_trace"], f))
-            by[f] = {"median_m": float(np.median(e)) if len(e) else None,
-                     "mean_m": float(np.mean(e)) if len(e) else None}
+            e = object_errors(
+                ds_full, result.t, fuse(result.info["objects"], result.info["log_w"], result.info["inv_trace"], f)
+            )
+            by[f] = {
+                "median_m": float(np.median(e)) if len(e) else None,
+                "mean_m": float(np.mean(e)) if len(e) else None,
+            }
     return {"fusion": fusion, "target_error_by_fusion": by}
 
 
@@ -159,8 +190,15 @@ def write_per_robot_objects(result, out) -> None:
     """``est_target_per_robot.csv``: t,robot,x,y,z,log_weight_sum,inverse_trace (re-fusable)."""
     objects, log_w, inv = result.info["objects"], result.info["log_w"], result.info["inv_trace"]
     T, N = objects.shape[:2]
-    rows = np.column_stack([np.repeat(result.t, N), np.tile(result.robot_ids, T), objects.reshape(T * N, 3),
-                            log_w.reshape(-1), inv.reshape(-1)])
+    rows = np.column_stack(
+        [
+            np.repeat(result.t, N),
+            np.tile(result.robot_ids, T),
+            objects.reshape(T * N, 3),
+            log_w.reshape(-1),
+            inv.reshape(-1),
+        ]
+    )
     with open(out / "est_target_per_robot.csv", "w", encoding="utf-8", newline="\n") as fh:
         fh.write("t,robot,x,y,z,log_weight_sum,inverse_trace\n")
         np.savetxt(fh, rows, fmt=["%.10g", "%d"] + ["%.10g"] * 5, delimiter=",")

@@ -84,23 +84,23 @@ def solve_block_tridiagonal(D: np.ndarray, U: np.ndarray, g: np.ndarray) -> np.n
         return np.linalg.solve(D[0], g[0])[None]
     # Odd node o = 2i + 1 couples to even nodes 2i (block U[2i]) and 2i + 2 (U[2i + 1], if any).
     left, right = U[0::2], U[1::2]
-    nO, nR = len(left), len(right)                       # odd nodes; those with a right neighbour
+    nO, nR = len(left), len(right)  # odd nodes; those with a right neighbour
     rhs = np.zeros((nO, b, 2 * b + 1))
     rhs[:, :, :b] = left.transpose(0, 2, 1)
-    rhs[:nR, :, b:2 * b] = right
+    rhs[:nR, :, b : 2 * b] = right
     rhs[:, :, 2 * b] = g[1::2]
-    sol = np.linalg.solve(D[1::2], rhs)                  # D_o^-1 [U_{o-1}^T, U_o, g_o]
-    XL, XR, Xg = sol[:, :, :b], sol[:nR, :, b:2 * b], sol[:, :, 2 * b]
-    D2, g2 = D[0::2].copy(), g[0::2].copy()              # Schur complement on the even nodes
+    sol = np.linalg.solve(D[1::2], rhs)  # D_o^-1 [U_{o-1}^T, U_o, g_o]
+    XL, XR, Xg = sol[:, :, :b], sol[:nR, :, b : 2 * b], sol[:, :, 2 * b]
+    D2, g2 = D[0::2].copy(), g[0::2].copy()  # Schur complement on the even nodes
     D2[:nO] -= left @ XL
     g2[:nO] -= np.einsum("fij,fj->fi", left, Xg)
     rt = right.transpose(0, 2, 1)
-    D2[1:nR + 1] -= rt @ XR
-    g2[1:nR + 1] -= np.einsum("fij,fj->fi", rt, Xg[:nR])
+    D2[1 : nR + 1] -= rt @ XR
+    g2[1 : nR + 1] -= np.einsum("fij,fj->fi", rt, Xg[:nR])
     x = np.empty_like(g)
-    xe = x[0::2] = solve_block_tridiagonal(D2, -(left[:nR] @ XR), g2)   # new coupling (o-1, o+1)
+    xe = x[0::2] = solve_block_tridiagonal(D2, -(left[:nR] @ XR), g2)  # new coupling (o-1, o+1)
     xo = Xg - np.einsum("fij,fj->fi", XL, xe[:nO])
-    xo[:nR] -= np.einsum("fij,fj->fi", XR, xe[1:nR + 1])
+    xo[:nR] -= np.einsum("fij,fj->fi", XR, xe[1 : nR + 1])
     x[1::2] = xo
     return x
 
@@ -110,8 +110,8 @@ def block_tridiagonal_dense(D: np.ndarray, U: np.ndarray) -> np.ndarray:
     K, b = D.shape[0], D.shape[1]
     A = np.zeros((K * b, K * b))
     for k in range(K):
-        A[k * b:(k + 1) * b, k * b:(k + 1) * b] = D[k]
+        A[k * b : (k + 1) * b, k * b : (k + 1) * b] = D[k]
         if k + 1 < K:
-            A[k * b:(k + 1) * b, (k + 1) * b:(k + 2) * b] = U[k]
-            A[(k + 1) * b:(k + 2) * b, k * b:(k + 1) * b] = U[k].T
+            A[k * b : (k + 1) * b, (k + 1) * b : (k + 2) * b] = U[k]
+            A[(k + 1) * b : (k + 2) * b, k * b : (k + 1) * b] = U[k].T
     return A

@@ -1,0 +1,96 @@
+"""The belief-space objective of Hausman et al. 2016, Eq. 6, on numbers or CasADi symbols.
+
+    J = sum_{k=1..h} [alpha tr(Sigma_k^targ) + beta c_col(x_k)] + sum_{k=0..h-1} gamma |u_k|^2,
+    c_col(x) = sum_{i<j} max(d_max - |x_j - x_i|^2, 0),
+
+along the maximum-likelihood belief trajectory (Sec. III-A, after Platt et al.): the mean
+follows ``f(x, u, 0)``, the covariance is predicted (Eq. 5d) and updated with every
+measurement weighted by its availability (Eqs. 5b, 5c, 7). The terms at ``k = 0`` of the
+paper's sum do not depend on the controls and are left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from occtrack.backend import ops_for
+from occtrack.belief import information_update, measurement_weights, predict, target_cov_trace
+from occtrack.models import TeamModel
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of Eq. 6 (paper Sec. IV: alpha = 1e6, beta = 1e2, gamma = 1)."""
+
+    alpha: float = field(default=1e6, metadata={"unit": "1/m^2", "doc": "weight of tr(Sigma_targ)"})
+    beta: float = field(default=1e2, metadata={"unit": "1/m^2", "doc": "weight of the collision cost"})
+    gamma: float = field(default=1.0, metadata={"unit": "s^2/m^2", "doc": "weight of |u|^2"})
+    collision_distance_sq: float = field(default=0.5, metadata={"unit": "m^2", "doc": "d_max"})
+
+    @classmethod
+    def from_settings(cls, planner) -> CostWeights:
+        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq)
+
+
+@dataclass(frozen=True)
+class CostTerms:
+    """Eq. 6 and its parts: ``total = alpha sum(traces) + beta collision + gamma effort``."""
+
+    total: Any
+    traces: list = field(metadata={"unit": "m^2", "doc": "tr(Sigma_k^targ) for k = 1..h"})
+    collision: Any = field(metadata={"unit": "m^2", "doc": "sum over k = 1..h of c_col(x_k)"})
+    effort: Any = field(metadata={"unit": "m^2/s^2", "doc": "sum over k = 0..h-1 of |u_k|^2"})
+
+
+#: ``sensing(mean) -> (information weights, c_col)`` at a planned mean: the weight
+#: ``delta_m^2 / r_m`` of every measurement (Eqs. 5c, 7) and the collision cost.
+Sensing = Callable[[Any], tuple[Any, Any]]
+
+
+def collision_cost(quads: Sequence[Any], d_max: float) -> Any:
+    """``c_col = sum_{i<j} max(d_max - |x_j - x_i|^2, 0)`` (Eq. 6) over quadrotor positions."""
+    total = 0.0
+    for i in range(len(quads)):
+        for j in range(i + 1, len(quads)):
+            gap = quads[j] - quads[i]
+            ops = ops_for(gap)
+            total = total + ops.maximum(d_max - ops.mm(gap.T, gap), 0.0)
+    return total
+
+
+def availability_sensing(
+    model: TeamModel, weights: CostWeights, availability: Callable[[Any], Sequence[Any]]
+) -> Sensing:
+    """A :data:`Sensing` from ``availability(mean) -> deltas`` (one per measurement, Eq. 7)."""
+    layout = model.layout
+
+    def sensing(mean):
+        quads = [mean[layout.quad(i)] for i in range(layout.n_quads)]
+        return measurement_weights(model, mean, availability(mean)), collision_cost(
+            quads, weights.collision_distance_sq
+        )
+
+    return sensing
+
+
+def belief_space_cost(
+    model: TeamModel, weights: CostWeights, mean: Any, cov: Any, controls: Sequence[Any], sensing: Sensing
+) -> CostTerms:
+    """Eq. 6 for the stacked controls ``controls[k]`` (3 n each, m/s) from the belief ``(mean, cov)``.
+
+    Each step predicts (Eq. 5d) and fuses every measurement with the maximum-likelihood
+    observation, which leaves the mean in place, so the sequential updates of Eqs. 5b-5c are
+    one information-form update (:func:`occtrack.belief.information_update`).
+    """
+    traces, collision, effort = [], 0.0, 0.0
+    for u in controls:
+        mean, cov = predict(model, mean, cov, u)
+        information_weights, step_collision = sensing(mean)
+        cov = information_update(model, cov, information_weights)
+        traces.append(target_cov_trace(model, cov))
+        collision = collision + step_collision
+        effort = effort + ops_for(u).mm(u.T, u)
+    total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
+    return CostTerms(total, traces, collision, effort)

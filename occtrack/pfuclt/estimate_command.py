@@ -1,0 +1,249 @@
+"""Sub-command ``estimate``: PF-UCLT (paper Algorithm 1) or a baseline on a dataset folder.
+
+Only argparse and the standard library are imported here; numpy and the estimator are
+imported inside the handler so that ``occtrack --help`` stays instant.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from occtrack.errors import InputError
+from occtrack.pfuclt.arguments import float_list
+from occtrack.pfuclt.choices import (
+    DropKind,
+    Fusion,
+    ObjectLikelihood,
+    ObjectModel,
+    ObjectRecovery,
+    OdometryModel,
+    Resampling,
+    RobotRecovery,
+    values,
+)
+from occtrack.pfuclt.methods import METHODS
+
+# Both modules above import only the standard library: this module must stay import-light.
+FUSIONS = values(Fusion)
+
+
+def register(subparsers) -> None:
+    e = subparsers.add_parser(
+        "estimate",
+        help="run PF-UCLT (or a baseline) on a dataset folder",
+        description="Run an estimator on a dataset as robot K would (paper Algorithm 1) and write "
+        "est_robots.csv, est_target.csv and summary.json.",
+    )
+    e.add_argument("dataset", type=Path, help="dataset folder")
+    e.add_argument(
+        "--method",
+        default="pfuclt",
+        choices=METHODS,
+        help="pfuclt (Algorithm 1; the default), naive (joint PF without rearrangement), independent "
+        "(one PF per robot, fused), ekf (joint EKF) or mmgo (offline least squares, MMG-O)",
+    )
+    e.add_argument(
+        "--fusion",
+        default=Fusion.AVERAGE.value,
+        choices=FUSIONS,
+        help="independent: how the robots' object estimates are fused (paper V-A; default average)",
+    )
+    e.add_argument(
+        "--ekf-object-model",
+        default=ObjectModel.RANDOM_ACCELERATION.value,
+        choices=values(ObjectModel),
+        help="ekf: object model (default random-acceleration, the PFs' model)",
+    )
+    e.add_argument(
+        "--mmgo-stride",
+        type=int,
+        default=1,
+        metavar="K",
+        help="mmgo: every K-th observation time stamp is a trajectory node (default 1)",
+    )
+    e.add_argument(
+        "--mmgo-iterations",
+        type=int,
+        default=50,
+        metavar="N",
+        help="mmgo: at most N Levenberg-Marquardt iterations (default 50)",
+    )
+    e.add_argument(
+        "--robot",
+        type=int,
+        default=None,
+        help="id of the robot running the filter (default: the first of meta.json's robots)",
+    )
+    e.add_argument("--particles", type=int, default=250, help="number of particles M (default 250)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the numpy random Generator (default 0)")
+    e.add_argument("--out", type=Path, required=True, help="output folder (required)")
+    e.add_argument(
+        "--drop-comm",
+        action="append",
+        default=[],
+        metavar="ROBOT:T0-T1",
+        help="remove all of a teammate's data in [T0, T1] s (T1 may be 'end'); repeatable (default: none)",
+    )
+    e.add_argument(
+        "--drop-vision",
+        action="append",
+        default=[],
+        metavar="ROBOT:T0-T1",
+        help="remove a robot's observations in [T0, T1] s (T1 may be 'end'); repeatable (default: none)",
+    )
+    e.add_argument(
+        "--odometry-model",
+        default=OdometryModel.VARIANCE.value,
+        choices=values(OdometryModel),
+        help="variance (Table 5.6, meta.json alphas; the default) or linear-std (authors' code)",
+    )
+    e.add_argument(
+        "--odometry-alphas",
+        type=float_list(4, "--odometry-alphas", nonnegative=True),
+        default=None,
+        metavar="A1,A2,A3,A4",
+        help="alphas for all robots instead of meta.json's (default: meta.json's; with linear-std 0.015,0.1,0.5,0.001)",
+    )
+    e.add_argument(
+        "--object-model",
+        default=ObjectModel.RANDOM_ACCELERATION.value,
+        choices=values(ObjectModel),
+        help="PF object motion model: random-acceleration (paper V; the default) or constant-velocity "
+        "(paper VI: velocity from a line fitted to the last 10 object estimates)",
+    )
+    e.add_argument(
+        "--accel-std",
+        type=float,
+        default=None,
+        metavar="M/S2",
+        help="object acceleration std, m/s^2 (default: meta.json's target_accel_std)",
+    )
+    e.add_argument(
+        "--resampling",
+        default=Resampling.LOW_VARIANCE.value,
+        choices=values(Resampling),
+        help="low-variance (default), multinomial, or keep-best-half (authors' code: the best half "
+        "of the rows kept as is)",
+    )
+    e.add_argument(
+        "--recovery",
+        default=ObjectRecovery.GAUSSIAN.value,
+        choices=values(ObjectRecovery),
+        help="how half of the object sub-particles are redrawn when the object is seen again after "
+        "more than 0.5 s: gaussian (the default; the observation's noise) or box (authors' code: "
+        "uniform in a +-1 m box around the observation)",
+    )
+    e.add_argument(
+        "--robot-recovery",
+        default=RobotRecovery.LANDMARKS.value,
+        choices=values(RobotRecovery),
+        help="landmarks (default): redraw part of a lost robot's sub-particles from its landmark "
+        "observations; none: Algorithm 1 only",
+    )
+    e.add_argument(
+        "--object-likelihood",
+        default=ObjectLikelihood.PRODUCT.value,
+        choices=values(ObjectLikelihood),
+        help="combine the robots' object likelihoods as Eq. 10's product (default) or sum them (authors' code)",
+    )
+    e.add_argument(
+        "--reuse-messages",
+        action="store_true",
+        help="reuse a robot's latest observations until a newer message arrives (authors' code)",
+    )
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.set_defaults(handler=run_estimate)
+
+
+def run_estimate(args) -> int:
+    from occtrack.pfuclt.baselines.independent import independent_summary, write_per_robot_objects
+    from occtrack.pfuclt.dataset import read_dataset
+    from occtrack.pfuclt.drops import Drop, apply_drops
+    from occtrack.pfuclt.methods import make_settings
+    from occtrack.pfuclt.metrics import summarize
+    from occtrack.pfuclt.runner import run_method, write_estimates
+
+    ds = read_dataset(args.dataset)
+    robot = ds.meta.robots[0] if args.robot is None else args.robot
+    if robot not in ds.meta.robots:
+        raise InputError(f"--robot {robot}: not a robot of the dataset (robots: {list(ds.meta.robots)})")
+    if args.particles < 1:
+        raise InputError("--particles: must be at least 1")
+    drops = [Drop.parse(DropKind.COMM, d) for d in args.drop_comm] + [
+        Drop.parse(DropKind.VISION, d) for d in args.drop_vision
+    ]
+    for d in drops:
+        if d.robot_id not in ds.meta.robots:
+            raise InputError(f"--drop-{d.kind} {d.robot_id}: not a robot of the dataset")
+        if d.kind == DropKind.COMM and d.robot_id == robot:
+            raise InputError(f"--drop-comm {d.robot_id}: robot {robot} runs the filter and always has its own data")
+    if args.mmgo_stride < 1:
+        raise InputError("--mmgo-stride: must be at least 1")
+    if args.mmgo_iterations < 0:
+        raise InputError("--mmgo-iterations: must be non-negative")
+    filter_options = dict(
+        odometry_model=args.odometry_model,
+        odometry_alphas=args.odometry_alphas,
+        object_model=args.object_model,
+        accel_std=args.accel_std,
+        resampling=args.resampling,
+        recovery=args.recovery,
+        robot_recovery=args.robot_recovery,
+        object_likelihood=args.object_likelihood,
+        reuse_messages=args.reuse_messages,
+    )
+    ekf_options = dict(
+        odometry_model=args.odometry_model,
+        odometry_alphas=args.odometry_alphas,
+        object_model=args.ekf_object_model,
+        accel_std=args.accel_std,
+    )
+    mmgo_options = dict(
+        odometry_model=args.odometry_model,
+        odometry_alphas=args.odometry_alphas,
+        accel_std=args.accel_std,
+        stride=args.mmgo_stride,
+        max_iterations=args.mmgo_iterations,
+    )
+    try:
+        settings = make_settings(args.method, args.particles, **filter_options)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    received = apply_drops(ds, drops)
+    result = run_method(
+        received,
+        args.method,
+        args.seed,
+        particles=args.particles,
+        progress=not args.no_progress,
+        filter_options=filter_options,
+        fusion=args.fusion,
+        ekf_options=ekf_options,
+        mmgo_options=mmgo_options,
+    )
+    write_estimates(result, args.out)
+    info = {
+        "method": args.method,
+        "robot": robot,
+        "particles": args.particles,
+        "seed": args.seed,
+        "drops": [
+            {"kind": d.kind, "robot": d.robot_id, "t0": d.t0, "t1": None if math.isinf(d.t1) else d.t1} for d in drops
+        ],
+    }
+    if args.method in ("pfuclt", "naive", "independent"):
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(settings).items()}
+    elif args.method == "ekf":
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in ekf_options.items()}
+    else:
+        info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in mmgo_options.items()}
+        info["mmgo"] = dict(result.info)
+    summary = summarize(ds, result, drops, info)
+    if args.method == "independent":
+        summary.update(independent_summary(ds, result, args.fusion))
+        write_per_robot_objects(result, args.out)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out}: iteration_ms_median {summary['iteration_ms_median']:.3f}")
+    return 0

@@ -1,0 +1,96 @@
+"""Settings of one PF-UCLT instance (Ahmad et al. 2017, Sec. V; SI units), validated on creation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from occtrack.pfuclt.choices import (
+    ObjectLikelihood,
+    ObjectModel,
+    ObjectRecovery,
+    OdometryModel,
+    Resampling,
+    RobotRecovery,
+    parse_choice,
+    values,
+)
+
+RECOVERY_MODES = values(ObjectRecovery)
+ROBOT_RECOVERY_MODES = values(RobotRecovery)
+#: The typed fields of :class:`FilterSettings`: name, type, what the error message calls it.
+_CHOICE_FIELDS = (
+    ("odometry_model", OdometryModel, "odometry model"),
+    ("object_model", ObjectModel, "object model"),
+    ("resampling", Resampling, "resampling"),
+    ("recovery", ObjectRecovery, "recovery"),
+    ("robot_recovery", RobotRecovery, "robot recovery"),
+    ("object_likelihood", ObjectLikelihood, "object likelihood"),
+)
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Settings of one PF-UCLT instance (SI units).
+
+    The choice fields accept their strings (``"linear-std"``) and hold the
+    :mod:`~occtrack.pfuclt.choices` member; the field names and values are written to
+    ``summary.json`` as they are.
+    """
+
+    particles: int = 250
+    """M, number of particles (the paper: 250 in simulation, 200 on real data)."""
+    odometry_model: OdometryModel = OdometryModel.VARIANCE
+    """``variance`` (Table 5.6, the dataset's alphas) or ``linear-std`` (the authors' code)."""
+    odometry_alphas: tuple[float, float, float, float] | None = None
+    """Alphas for every robot instead of meta.json's; required meaning depends on the model.
+    ``None`` with ``linear-std`` uses the authors' (0.015, 0.1, 0.5, 0.001)."""
+    object_model: ObjectModel = ObjectModel.RANDOM_ACCELERATION
+    """``random-acceleration`` (paper V) or ``constant-velocity`` (paper VI, regression)."""
+    accel_std: float | None = None
+    """Object random acceleration std per axis, m/s^2; ``None`` uses meta.json's."""
+    velocity_window: int = 10
+    """Number of recent object estimates in the velocity regression (constant-velocity)."""
+    resampling: Resampling = Resampling.LOW_VARIANCE
+    """``low-variance`` (paper's suggestion), ``multinomial``, or ``keep-best-half`` (authors'
+    code: the best half of the rows is kept as is, the other half drawn multinomially)."""
+    object_likelihood: ObjectLikelihood = ObjectLikelihood.PRODUCT
+    """``product`` over the observing robots (Eq. 10, the paper) or ``sum`` (authors' code)."""
+    reuse_messages: bool = False
+    """Reuse a robot's latest observations while nothing newer arrived (authors' code)."""
+    rearrange: bool = True
+    """Sort and swap sub-particles (PF-UCLT); ``False`` gives the naive joint PF."""
+    object_lost_after: float = 0.5
+    """Unseen time, s, after which a new object observation triggers the recovery redraw."""
+    recovery_fraction: float = 0.5
+    """Fraction of object sub-particles redrawn on recovery (the authors' code: half)."""
+    recovery: ObjectRecovery = ObjectRecovery.GAUSSIAN
+    """Redraw ``gaussian`` with the observation's covariance, or in a ``box`` (authors' code)."""
+    recovery_box: float = 1.0
+    """Half-width, m, of the ``box`` recovery around the observation."""
+    robot_lost_after: float = 1.0
+    """Odometry gap, s, after which a returning robot's sub-particles are spread."""
+    robot_max_speed: float = 0.5
+    """Assumed top speed, m/s, for that spread (std = speed x gap)."""
+    robot_max_turn_rate: float = 1.0
+    """Assumed top turn rate, rad/s, for that spread."""
+    robot_recovery: RobotRecovery = RobotRecovery.LANDMARKS
+    """``landmarks``: redraw part of a lost robot's sub-particles from its landmark
+    observations (sensor resetting, our choice for paper VI-B's recovery); ``none``: off."""
+    robot_lost_maha: float = 13.8
+    """A robot is lost when its best sub-particle's Mahalanobis distance squared per landmark
+    observation exceeds this (13.8: the chi-square 99.9 % point with 2 degrees of freedom)."""
+    robot_recovery_fraction: float = 0.5
+    """Fraction of a lost robot's sub-particles redrawn (as for the object: half)."""
+    robot_recovery_heading_std: float = 0.05
+    """Heading noise, rad, of a reset from a single landmark (which keeps each row's heading)."""
+
+    def __post_init__(self):
+        if self.particles < 1:
+            raise ValueError("particles must be >= 1")
+        for name, choice, what in _CHOICE_FIELDS:
+            object.__setattr__(self, name, parse_choice(choice, getattr(self, name), what))
+        for name in ("recovery_fraction", "robot_recovery_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not self.robot_lost_maha > 0.0:
+            raise ValueError(f"robot_lost_maha must be positive, got {self.robot_lost_maha}")

@@ -1,0 +1,68 @@
+"""The planners' sub-commands: ``occtrack bench planner`` (speed goals live in benchmarks, not
+in tests). Contributed to ``occtrack`` through the entry-point group ``occtrack.commands``;
+other packages attach their targets to the same ``bench`` parent
+(:func:`occtrack.commands.groups.bench_targets`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    from occtrack.commands.groups import bench_targets
+
+    targets = bench_targets(subparsers)
+    planner = targets.add_parser(
+        "planner",
+        help="time of a full MPC step against the team size, IPOPT as reference",
+        description="Median and 90th percentile of a full MPC step for each team size, with IPOPT "
+        "(and optionally CasADi's sqpmethod) solving the same problems from the same starts.",
+    )
+    planner.add_argument("--quads", default="1,3,5,10", help="comma-separated team sizes (default 1,3,5,10)")
+    planner.add_argument("--horizon", type=int, default=2, help="planning horizon in steps (default 2)")
+    planner.add_argument("--steps", type=int, default=40, help="closed-loop MPC steps per team size (default 40)")
+    planner.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of each closed-loop simulation: target path, initial estimate and noise (default 0)",
+    )
+    planner.add_argument(
+        "--reference", default="ipopt", help="comma-separated references: ipopt, casadi-sqp, or none (default ipopt)"
+    )
+    planner.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the figures to this JSON file (default: print only)",
+    )
+    planner.set_defaults(handler=run_bench_planner)
+
+
+def run_bench_planner(args: argparse.Namespace) -> int:
+    from occtrack.commands.groups import int_list
+    from occtrack.errors import InputError
+    from solvers.bench import Reference, bench_team, format_row
+
+    sizes = int_list(args.quads, "--quads")
+    names = [r.strip() for r in args.reference.split(",") if r.strip() and r.strip() != "none"]
+    unknown = sorted(set(names) - set(Reference))
+    if unknown:
+        raise InputError(f"--reference: unknown {unknown} ({', '.join(Reference)}, none)")
+    references = tuple(map(Reference, names))
+    if args.horizon < 1 or args.steps < 1:
+        raise InputError("--horizon and --steps: must be >= 1")
+    rows = []
+    for n in sizes:
+        row = bench_team(n, args.horizon, args.steps, args.seed, references)
+        print(format_row(row), flush=True)
+        rows.append(row)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"benchmark": "planner", "results": rows}, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0

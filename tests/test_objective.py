@@ -1,0 +1,188 @@
+"""Eq. 6 (:func:`occtrack.objective.belief_space_cost`) against a plain numpy transcription of the
+paper, and the planner's CasADi cost against the numeric function.
+
+The transcription below is written from Hausman et al. 2016 alone (Sec. III-B, III-C, IV):
+sequential EKF updates with maximum-likelihood observations (Eqs. 5b, 5c with the
+availability matrix, 5d), the camera noise sigma^2 (1 + k^2 d^4) of Sec. IV and the cost of
+Eq. 6. It shares no helper with the code it checks. Availability (Eq. 7) is an input of
+both: here it comes from shapely's exact occlusion-clipped field of view.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from occtrack.belief import initial_covariance
+from occtrack.geometry.reference import signed_distance_in_plane_exact
+from occtrack.models import TeamModel
+from occtrack.objective import CostWeights, availability_sensing, belief_space_cost
+from occtrack.scenario import scenario_from_mapping
+from occtrack.visibility import availabilities
+from solvers.problem import planning_problem, spec_from_scenario
+
+SLOPE = 5.0  # 1/m
+
+
+def _scenario(n, **planner):
+    return scenario_from_mapping({"quadrotors": {"count": n}, "planner": planner})
+
+
+def _pairs(n):
+    """(camera, body) with camera None for the global one and body None for the target."""
+    pairs = [(None, j) for j in range(n)] + [(i, j) for i in range(n) for j in range(n) if i != j]
+    return pairs + [(i, None) for i in range(n)] + [(None, None)]
+
+
+def _positions(scenario, x, n):
+    quads = [x[3 * i : 3 * i + 3] for i in range(n)]
+    target = np.array([x[3 * n], x[3 * n + 1], 0.0])
+    return quads, target
+
+
+def shapely_availability(scenario, n):
+    """delta = 1 / (1 + exp(slope sd)) per (camera, body) pair of :func:`_pairs`, sd from shapely
+    (negative inside the frustum clipped by the other quadrotors' shadows, paper Sec. III-D)."""
+    camera_settings = scenario.camera
+    from occtrack.geometry.view import ViewGeometry
+
+    view = ViewGeometry.from_camera(camera_settings)
+    radius = scenario.quadrotors.body_radius
+    glob = np.asarray(scenario.global_camera.position, float)
+
+    def availability(x):
+        quads, target = _positions(scenario, x, n)
+        deltas = []
+        for camera, body in _pairs(n):
+            c = glob if camera is None else quads[camera]
+            b = target if body is None else quads[body]
+            occluders = [quads[k] for k in range(n) if k not in (camera, body)]
+            depth = c[2] - b[2]
+            sd = max(signed_distance_in_plane_exact(c, b, occluders, view, radius), view.near - depth, depth - view.far)
+            deltas.append(0.0 if math.isinf(sd) else 1.0 / (1.0 + math.exp(min(SLOPE * sd, 700.0))))
+        return deltas
+
+    return availability
+
+
+def transcribed_cost(scenario, n, mean, cov, controls, availability, weights):
+    """Eq. 6 along the ML belief trajectory, one measurement at a time (Eqs. 5b-5d)."""
+    dt = scenario.dt
+    dim = 3 * n + 4
+    sigma, k = scenario.camera.noise_std, scenario.camera.noise_growth
+    A = np.eye(dim)
+    A[3 * n, 3 * n + 2] = A[3 * n + 1, 3 * n + 3] = dt  # constant-velocity target
+    Q = np.zeros((dim, dim))
+    Q[: 3 * n, : 3 * n] = (scenario.quadrotors.motion_noise_std * dt) ** 2 * np.eye(3 * n)
+    G = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])  # white acceleration
+    Q[3 * n :, 3 * n :] = scenario.target.accel_std**2 * G @ G.T
+    glob = np.asarray(scenario.global_camera.position, float)
+    total = 0.0
+    for u in controls:
+        mean = A @ mean + np.concatenate([dt * u, np.zeros(4)])
+        cov = A @ cov @ A.T + Q  # Eq. 5d
+        deltas = availability(mean)
+        quads, target = _positions(scenario, mean, n)
+        for (camera, body), delta in zip(_pairs(n), deltas, strict=True):
+            H = np.zeros((3, dim))
+            if body is None:
+                H[0, 3 * n] = H[1, 3 * n + 1] = 1.0
+            else:
+                H[:, 3 * body : 3 * body + 3] = np.eye(3)
+            if camera is not None:
+                H[:, 3 * camera : 3 * camera + 3] -= np.eye(3)
+            d = np.linalg.norm((target if body is None else quads[body]) - (glob if camera is None else quads[camera]))
+            R = sigma**2 * (1 + k**2 * d**4) * np.eye(3)
+            D = delta * np.eye(3)
+            K = cov @ H.T @ D @ np.linalg.inv(D @ H @ cov @ H.T @ D + R) @ D  # Eq. 5c
+            cov = (np.eye(dim) - K @ H) @ cov  # Eq. 5b
+        collision = sum(
+            max(weights.collision_distance_sq - np.sum((quads[j] - quads[i]) ** 2), 0.0)
+            for i in range(n)
+            for j in range(i + 1, n)
+        )
+        total += (
+            weights.alpha * (cov[3 * n, 3 * n] + cov[3 * n + 1, 3 * n + 1])
+            + weights.beta * collision
+            + weights.gamma * u @ u
+        )
+    return total
+
+
+def _belief(scenario, model, rng, spread=0.3):
+    n = model.layout.n_quads
+    mean = np.zeros(model.layout.dim)
+    mean[: 3 * n] = np.asarray(scenario.quadrotors.start_positions()).ravel() + rng.normal(0, spread, 3 * n)
+    mean[3 * n : 3 * n + 2] = rng.normal(0, 0.5, 2)
+    mean[3 * n + 2 :] = rng.normal(0, 0.3, 2)
+    return mean, initial_covariance(model, scenario) * rng.uniform(0.5, 3.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_belief_space_cost_matches_the_papers_sequential_updates(n):
+    scenario = _scenario(n)
+    model = TeamModel.from_scenario(scenario)
+    weights = CostWeights.from_settings(scenario.planner)
+    availability = shapely_availability(scenario, n)
+    rng = np.random.default_rng(10 + n)
+    partial = 0
+    for _ in range(6):
+        mean, cov = _belief(scenario, model, rng)
+        controls = list(rng.uniform(-1, 1, (3, 3 * n)))
+        partial += any(0.05 < d < 0.95 for d in availability(mean))
+        expected = transcribed_cost(scenario, n, mean, cov, controls, availability, weights)
+        terms = belief_space_cost(
+            model, weights, mean, cov, controls, availability_sensing(model, weights, availability)
+        )
+        assert float(terms.total) == pytest.approx(expected, rel=1e-9)
+        assert len(terms.traces) == 3 and all(t > 0 for t in terms.traces)
+    assert partial >= 1  # some bodies were on the soft edge of a view, not only fully in or out
+
+
+def test_no_measurement_means_the_prediction_alone():
+    """With every availability 0 the trace grows by the process noise alone (Eq. 5d)."""
+    scenario = _scenario(2)
+    model = TeamModel.from_scenario(scenario)
+    weights = CostWeights(alpha=1.0, beta=0.0, gamma=0.0)
+    mean, cov = _belief(scenario, model, np.random.default_rng(0))
+    terms = belief_space_cost(
+        model,
+        weights,
+        mean,
+        cov,
+        [np.zeros(6)],
+        availability_sensing(model, weights, lambda x: [0.0] * len(model.measurements)),
+    )
+    dt, var = scenario.dt, scenario.target.accel_std**2
+    t = 6
+    expected = sum(
+        cov[t + a, t + a] + 2 * dt * cov[t + a, t + 2 + a] + dt**2 * cov[t + 2 + a, t + 2 + a] + var * dt**4 / 4
+        for a in range(2)
+    )
+    assert float(terms.total) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 4])
+def test_the_planners_casadi_cost_is_the_numeric_belief_space_cost(horizon):
+    scenario = _scenario(3, horizon=horizon)
+    spec = spec_from_scenario(scenario)
+    problem = planning_problem(spec)
+    model = spec.model
+    rng = np.random.default_rng(horizon)
+    for _ in range(4):
+        mean, cov = _belief(scenario, model, rng)
+        w = rng.uniform(-1, 1, problem.n_controls)
+        controls = list(w.reshape(horizon, -1))
+        terms = belief_space_cost(
+            model,
+            spec.weights,
+            mean,
+            cov,
+            controls,
+            availability_sensing(model, spec.weights, lambda x: availabilities(model, x, 20.0)),
+        )
+        p = problem.parameters(mean, cov, 20.0)
+        assert float(problem.cost(w, p)) == pytest.approx(float(terms.total), rel=1e-10)
+        traces, collision, effort = problem.terms(w, p)
+        np.testing.assert_allclose(np.asarray(traces).ravel(), [float(t) for t in terms.traces], rtol=1e-10)
+        assert float(effort) == pytest.approx(float(w @ w), rel=1e-12)
