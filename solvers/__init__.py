@@ -82,6 +82,13 @@ _sampling("random")
 _sampling("lattice")
 
 
+@register_planner("level-based")
+def _level_based(scenario, model, rng):
+    from solvers.level_based import LevelBasedPlanner
+
+    return with_recovery(LevelBasedPlanner(model), scenario, model)
+
+
 @register_planner("chain")
 def _chain(scenario, model, rng):
     from solvers.heuristics import ChainFollower

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -51,6 +52,7 @@ class SearchSettings:
     altitude_step: float = 0.2  # m between the quadrotors' search altitudes
     sighting_drop: float = 0.1  # relative drop of the target's std in one step that counts as a sighting
     hold_s: float = 1.0  # s after a sighting during which the wrapped planner tracks the target
+    chase_coverage: float = 0.8  # follow the estimate while the line would cover this share of the belief
 
     @classmethod
     def from_scenario(cls, scenario) -> SearchSettings:
@@ -74,6 +76,11 @@ def spiral_point(spacing: float, travelled: float) -> tuple[float, float]:
     return b * theta, theta
 
 
+#: Standard-normal samples on a fixed 16 x 16 grid of quantiles, for coverage shares.
+_QUANTILES = [NormalDist().inv_cdf((k + 0.5) / 16.0) for k in range(16)]
+_NORMAL_SAMPLES = np.array([[a, b] for a in _QUANTILES for b in _QUANTILES])
+
+
 class TargetSearch:
     """The search controls of :class:`RecoveringPlanner` (module docstring)."""
 
@@ -90,6 +97,7 @@ class TargetSearch:
         self.anchor = np.zeros(2)
         self.anchor_t = 0.0
         self.sighted_t = -math.inf
+        self.spiral_t: float | None = None
         self._last_std = math.inf
 
     def _std(self, cov: np.ndarray) -> float:
@@ -100,6 +108,7 @@ class TargetSearch:
         """Start a search from the target's estimate at ``t`` (s), where it was last known."""
         self.anchor = self.workspace.clip(np.asarray(mean, float)[self.model.layout.target_position])
         self.anchor_t, self.sighted_t, self._last_std = t, -math.inf, self._std(cov)
+        self.spiral_t: float | None = None
 
     def observe(self, mean: np.ndarray, cov: np.ndarray, t: float) -> bool:
         """Whether the belief at ``t`` shows a sighting: the target's std shrank by more than
@@ -113,28 +122,57 @@ class TargetSearch:
             self.anchor_t = self.sighted_t = t
         return sighted
 
+    def _line(self, centre: np.ndarray, direction: np.ndarray, quads: np.ndarray) -> np.ndarray:
+        """Search points ``(n, 3)``: the footprints side by side along ``direction`` about
+        ``centre``, each quadrotor to the slot in its own order along the line (no crossings)."""
+        n, a = self.model.layout.n_quads, self.half_width
+        offsets = (np.arange(n) - (n - 1) / 2.0) * 2.0 * a
+        slots = centre + offsets[:, None] * direction[None, :]
+        goals = np.empty((n, 3))
+        goals[np.argsort(quads[:, :2] @ direction, kind="stable"), :2] = self.workspace.clip(slots)
+        goals[:, 2] = self.altitudes
+        return goals
+
+    def covered_fraction(self, goals: np.ndarray, mean_xy: np.ndarray, cov_xy: np.ndarray) -> float:
+        """Share of the target's Gaussian position belief inside the footprints at ``goals``
+        (fixed quasi-random samples of the standard normal, so the rule is deterministic)."""
+        chol = np.linalg.cholesky(0.5 * (cov_xy + cov_xy.T) + 1e-12 * np.eye(2))
+        points = mean_xy + _NORMAL_SAMPLES @ chol.T
+        inside = np.zeros(len(points), dtype=bool)
+        view = self.model.view
+        for x, y, z in goals:
+            hx, hy = z * view.tan_half_x, z * view.tan_half_y
+            inside |= (np.abs(points[:, 0] - x) <= hx) & (np.abs(points[:, 1] - y) <= hy)
+        return float(inside.mean())
+
     def goals(self, mean: np.ndarray, cov: np.ndarray, t: float) -> np.ndarray:
         """Search point of every quadrotor, ``(n, 3)`` (m), at time ``t`` (s).
 
-        The centre of the line of footprints runs out of the anchor (where the target was
-        last known) along a spiral whose turns are one line width apart; the line lies along
-        the radius, so the spiral's turns tile the plane around the anchor."""
+        While the line of footprints, centred on the estimate and laid along the major axis of
+        its covariance, would cover at least ``chase_coverage`` of the target's position belief,
+        the team follows the estimate (right after a loss the belief is still narrow). Beyond
+        that the belief is too wide to watch at once, and the centre of the line runs out of the
+        anchor (the last sighting) along a spiral whose turns are one line width apart; the line
+        lies along the radius, so the spiral's turns tile the plane around the anchor."""
         layout = self.model.layout
-        travelled = self.settings.sweep_speed * (t - self.anchor_t)
+        mean = np.asarray(mean, float)
+        quads = mean[layout.quads].reshape(-1, 3)
+        p = layout.target_position
+        mean_xy, cov_xy = mean[p], np.asarray(cov, float)[p, p]
+        values, vectors = np.linalg.eigh(0.5 * (cov_xy + cov_xy.T))
+        chase = self._line(self.workspace.clip(mean_xy), vectors[:, 1], quads)
+        if self.covered_fraction(chase, mean_xy, cov_xy) >= self.settings.chase_coverage:
+            self.spiral_t = t
+            return chase
+        if self.spiral_t is None:
+            self.spiral_t = t
+        travelled = self.settings.sweep_speed * (t - max(self.anchor_t, self.spiral_t))
         radius, angle = spiral_point(self.line_width, travelled)
         if radius > self.max_radius:  # the whole workspace was swept: start over
             period = 0.5 * self.max_radius**2 * 2.0 * math.pi / self.line_width
             radius, angle = spiral_point(self.line_width, travelled % period)
         radial = np.array([math.cos(angle), math.sin(angle)])
-        centre = self.anchor + radius * radial
-        n, a = layout.n_quads, self.half_width
-        offsets = (np.arange(n) - (n - 1) / 2.0) * 2.0 * a
-        slots = centre + offsets[:, None] * radial[None, :]
-        quads = np.asarray(mean, float)[layout.quads].reshape(n, 3)
-        goals = np.empty((n, 3))
-        goals[np.argsort(quads[:, :2] @ radial, kind="stable"), :2] = self.workspace.clip(slots)
-        goals[:, 2] = self.altitudes
-        return goals
+        return self._line(self.anchor + radius * radial, radial, quads)
 
     def controls(self, mean: np.ndarray, cov: np.ndarray, t: float) -> np.ndarray:
         """Velocity commands ``(1, n, 3)`` (m/s) towards the search points, inside the bounds."""
