@@ -23,6 +23,7 @@ def run_metrics(log) -> dict:
         "steps": int(log.steps),
         "mean_error_m": float(errors.mean()) if errors.size else math.nan,
         "max_error_m": float(errors.max()) if errors.size else math.nan,
+        "mean_squared_error_m2": float(np.mean(errors**2)) if errors.size else math.nan,
         "mean_target_cov_trace": float(log.cov_traces[1:].mean()) if errors.size else math.nan,
         "step_ms_median": float(np.median(log.solve_ms)) if errors.size else math.nan,
         "visible_fraction_target": float(log.visible[:, log_target_columns(log)].any(axis=1).mean())

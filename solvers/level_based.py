@@ -83,23 +83,24 @@ def neighbours(topology: Topology) -> list[Topology]:
     found: list[Topology] = []
     sizes_seen: set[tuple[int, ...]] = set()
     levels = [set(level) for level in topology]
-    for index, level in enumerate(levels):
-        for quad in sorted(level):
-            for step in (-1, 1):
-                target = index + step
-                moved = [set(lv) for lv in levels]
-                moved[index].discard(quad)
-                if 0 <= target < len(levels):
-                    moved[target].add(quad)
-                elif len(level) > 1:
-                    moved.insert(0 if target < 0 else len(moved), {quad})
-                else:
-                    continue
-                candidate = _normalised(moved)
-                sizes = tuple(len(lv) for lv in candidate)
-                if sizes not in sizes_seen:
-                    sizes_seen.add(sizes)
-                    found.append(candidate)
+    level_of = {quad: index for index, level in enumerate(topology) for quad in level}
+    for quad in sorted(level_of):  # by quadrotor id, as the authors' loop over nodes
+        index, level = level_of[quad], levels[level_of[quad]]
+        for step in (-1, 1):
+            target = index + step
+            moved = [set(lv) for lv in levels]
+            moved[index].discard(quad)
+            if 0 <= target < len(levels):
+                moved[target].add(quad)
+            elif len(level) > 1:
+                moved.insert(0 if target < 0 else len(moved), {quad})
+            else:
+                continue
+            candidate = _normalised(moved)
+            sizes = tuple(len(lv) for lv in candidate)
+            if sizes not in sizes_seen:
+                sizes_seen.add(sizes)
+                found.append(candidate)
     return found
 
 
@@ -161,7 +162,7 @@ def horizon_cost(model: TeamModel, horizon: int, discount: float, altitude_gain:
 
 
 class LevelBasedPlanner:
-    """The level-based method (module docstring); ``history`` keeps the topology of every plan."""
+    """The level-based method (module docstring); ``topology_history`` keeps the topology of every plan."""
 
     name = "level-based"
 
@@ -176,7 +177,7 @@ class LevelBasedPlanner:
         self.topology = initial_topology(n, self.settings.initial)
         self._hold = 0
         self._controls: dict[Topology, np.ndarray] = {}
-        self.history: list[Topology] = []
+        self.topology_history: list[Topology] = []
 
     def _parameters(self, mean, cov, topology: Topology) -> np.ndarray:
         sensed = sensed_pairs(topology)
@@ -219,7 +220,7 @@ class LevelBasedPlanner:
         else:
             self._hold = max(0, self._hold - 1)
         self._controls[topology] = u
-        self.history.append(topology)
+        self.topology_history.append(topology)
         n = self.model.layout.n_quads
         quads = np.asarray(mean, float)[self.model.layout.quads].reshape(n, 3)
         altitudes = level_altitudes(topology, n, self.settings)

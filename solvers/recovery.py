@@ -8,16 +8,16 @@ and applies the loss criterion of :mod:`occtrack.tracking` to each belief it is 
 * while the target is tracked, the wrapped planner plans as usual;
 * when the target's position std exceeds ``lost_std`` (status ``lost`` on that step), the
   team searches (status ``recovering``): every quadrotor climbs to the search altitude, where
-  its camera sees the widest patch of ground, the team lines its footprints up side by side,
-  and the line sweeps outwards from where the target was last known along a spiral whose turns
-  are one line apart (:meth:`TargetSearch.goals`), at ``sweep_speed``, inside the workspace.
-  The constant-velocity estimate of a target nobody sees coasts on at its last velocity, so
-  the search is anchored on the last estimate that measurements supported, and re-anchored on
-  every new sighting;
+  its camera sees the widest patch of ground, and the team lines its footprints up side by
+  side. The probable region holds the belief's ``coverage_sigmas`` box about its mean and about
+  the last confident estimate (a coasting estimate runs on at the last velocity; a target that
+  turned is near where it was seen), inside the workspace. A line that covers the region holds
+  over it; otherwise it sweeps the region in lawnmower passes at ``sweep_speed``, each pass
+  planned over the region of its start (:meth:`TargetSearch.goals`);
 * a sighting during the search (the target's std shrinking by 10 % in one step) hands the
-  team to the wrapped planner, which closes in on the target (descends, centres the views)
-  while the search waits, re-anchored on the new estimate; if no further sighting comes for
-  ``hold_s``, the search resumes from there. The episode stays ``recovering`` until the std
+  team to the wrapped planner, which closes in on the target (descends, centres the views);
+  if no further sighting comes for ``hold_s``, the search resumes with a pass planned over
+  the belief of that moment. The episode stays ``recovering`` until the std
   falls below ``found_std``; then the wrapped planner carries on as usual. Each switch starts
   the wrapped planner afresh (its warm start is stale).
 
@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import numpy as np
 
@@ -52,7 +51,7 @@ class SearchSettings:
     altitude_step: float = 0.2  # m between the quadrotors' search altitudes
     sighting_drop: float = 0.1  # relative drop of the target's std in one step that counts as a sighting
     hold_s: float = 1.0  # s after a sighting during which the wrapped planner tracks the target
-    chase_coverage: float = 0.8  # follow the estimate while the line would cover this share of the belief
+    coverage_sigmas: float = 2.0  # half-sizes of the swept region, in standard deviations of the belief
 
     @classmethod
     def from_scenario(cls, scenario) -> SearchSettings:
@@ -66,19 +65,60 @@ class SearchSettings:
         )
 
 
-def spiral_point(spacing: float, travelled: float) -> tuple[float, float]:
-    """Point at arc length ``travelled`` (m) of the Archimedean spiral ``r = spacing theta / (2 pi)``
-    out of the origin (successive turns ``spacing`` apart); with ``s ~ b theta^2 / 2`` for
-    ``b = spacing / (2 pi)``, a point moving at speed v along the spiral covers a band of width
-    ``spacing`` at ``v spacing`` m^2/s."""
-    b = spacing / (2.0 * math.pi)
-    theta = math.sqrt(2.0 * max(travelled, 0.0) / b)
-    return b * theta, theta
+@dataclass(frozen=True)
+class SweepPass:
+    """One lawnmower pass of the line of footprints over a rectangle (m, world frame).
+
+    The line lies along ``across`` and moves along ``along``; ``waypoints`` are the successive
+    positions of its centre (the first is where the line was when the pass was planned)."""
+
+    waypoints: np.ndarray
+    along: np.ndarray
+    across: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1).sum())
+
+    def point(self, travelled: float) -> np.ndarray:
+        """The line's centre after ``travelled`` metres (the last waypoint beyond the end)."""
+        segments = np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1)
+        for k, length in enumerate(segments):
+            if travelled <= length and length > 0.0:
+                return self.waypoints[k] + (travelled / length) * (self.waypoints[k + 1] - self.waypoints[k])
+            travelled -= length
+        return self.waypoints[-1].copy()
 
 
-#: Standard-normal samples on a fixed 16 x 16 grid of quantiles, for coverage shares.
-_QUANTILES = [NormalDist().inv_cdf((k + 0.5) / 16.0) for k in range(16)]
-_NORMAL_SAMPLES = np.array([[a, b] for a in _QUANTILES for b in _QUANTILES])
+def plan_pass(
+    start: np.ndarray,
+    centre: np.ndarray,
+    axes: np.ndarray,
+    half_sizes: np.ndarray,
+    line_length: float,
+    workspace: Workspace,
+) -> SweepPass:
+    """A pass over the rectangle ``centre + [-h_long, h_long] e_long x [-h_short, h_short] e_short``.
+
+    ``axes`` holds the rectangle's unit axes as columns (long side first). The line lies
+    across the long side and sweeps along it in lanes ``line_length`` apart, as many as the
+    short side needs; the pass starts at the corner nearest to ``start``. Waypoints are kept
+    inside the workspace."""
+    along, across = axes[:, 0], axes[:, 1]
+    h_long, h_short = max(float(half_sizes[0]), 0.0), max(float(half_sizes[1]), 0.0)
+    spare = max(h_short - line_length / 2.0, 0.0)
+    lanes = 1 if spare == 0.0 else int(math.ceil(2.0 * spare / line_length)) + 1
+    offsets = np.linspace(-spare, spare, lanes)
+    ends = []
+    for index, offset in enumerate(offsets):
+        first, last = (-h_long, h_long) if index % 2 == 0 else (h_long, -h_long)
+        ends += [(first, offset), (last, offset)]
+    local = np.array(ends)
+    candidates = [local * np.array([sx, sy]) for sx in (1, -1) for sy in (1, -1)]
+    corners = [centre + c[0, 0] * along + c[0, 1] * across for c in candidates]
+    best = candidates[int(np.argmin([np.linalg.norm(c - start) for c in corners]))]
+    points = np.array([workspace.clip(centre + a * along + b * across) for a, b in best])
+    return SweepPass(np.vstack([start, points]), along, across)
 
 
 class TargetSearch:
@@ -91,35 +131,35 @@ class TargetSearch:
         view = model.view
         # Half-width of the smallest footprint of the line (the lowest quadrotor's), m.
         self.half_width = max(float(self.altitudes.min()) * min(view.tan_half_x, view.tan_half_y), 1e-3)
-        self.line_width = 2.0 * self.half_width * n
+        self.line_length = 2.0 * self.half_width * n
         self.workspace = Workspace.from_bounds(settings.workspace)
-        self.max_radius = float(np.linalg.norm(self.workspace.sides))
-        self.anchor = np.zeros(2)
-        self.anchor_t = 0.0
         self.sighted_t = -math.inf
-        self.spiral_t: float | None = None
+        self.last_seen = np.zeros(2)
+        self._pass: SweepPass | None = None
+        self._pass_t = 0.0
         self._last_std = math.inf
 
     def _std(self, cov: np.ndarray) -> float:
         p = self.model.layout.target_position
         return math.sqrt(float(np.trace(np.asarray(cov)[p, p])) / 2.0)
 
-    def start(self, mean: np.ndarray, cov: np.ndarray, t: float) -> None:
-        """Start a search from the target's estimate at ``t`` (s), where it was last known."""
-        self.anchor = self.workspace.clip(np.asarray(mean, float)[self.model.layout.target_position])
-        self.anchor_t, self.sighted_t, self._last_std = t, -math.inf, self._std(cov)
-        self.spiral_t: float | None = None
+    def start(self, mean: np.ndarray, cov: np.ndarray, t: float, last_seen: np.ndarray | None = None) -> None:
+        """Start a search at ``t`` (s) from the belief of that moment; ``last_seen`` (m) is the
+        target's estimate when it was last tracked with confidence (default: the mean now)."""
+        p = self.model.layout.target_position
+        self.last_seen = self.workspace.clip(np.asarray(mean, float)[p] if last_seen is None else last_seen)
+        self.sighted_t, self._last_std, self._pass = -math.inf, self._std(cov), None
 
     def observe(self, mean: np.ndarray, cov: np.ndarray, t: float) -> bool:
         """Whether the belief at ``t`` shows a sighting: the target's std shrank by more than
         ``sighting_drop`` in one step, which a target measurement does and a prediction cannot.
-        A sighting moves the anchor to the new estimate and restarts the spiral there."""
+        A sighting ends the current pass: the next one is planned on the new belief."""
         std = self._std(cov)
         sighted = std < (1.0 - self.settings.sighting_drop) * self._last_std
         self._last_std = std
         if sighted:
-            self.anchor = self.workspace.clip(np.asarray(mean, float)[self.model.layout.target_position])
-            self.anchor_t = self.sighted_t = t
+            self.sighted_t, self._pass = t, None
+            self.last_seen = self.workspace.clip(np.asarray(mean, float)[self.model.layout.target_position])
         return sighted
 
     def _line(self, centre: np.ndarray, direction: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -133,46 +173,45 @@ class TargetSearch:
         goals[:, 2] = self.altitudes
         return goals
 
-    def covered_fraction(self, goals: np.ndarray, mean_xy: np.ndarray, cov_xy: np.ndarray) -> float:
-        """Share of the target's Gaussian position belief inside the footprints at ``goals``
-        (fixed quasi-random samples of the standard normal, so the rule is deterministic)."""
-        chol = np.linalg.cholesky(0.5 * (cov_xy + cov_xy.T) + 1e-12 * np.eye(2))
-        points = mean_xy + _NORMAL_SAMPLES @ chol.T
-        inside = np.zeros(len(points), dtype=bool)
-        view = self.model.view
-        for x, y, z in goals:
-            hx, hy = z * view.tan_half_x, z * view.tan_half_y
-            inside |= (np.abs(points[:, 0] - x) <= hx) & (np.abs(points[:, 1] - y) <= hy)
-        return float(inside.mean())
-
     def goals(self, mean: np.ndarray, cov: np.ndarray, t: float) -> np.ndarray:
         """Search point of every quadrotor, ``(n, 3)`` (m), at time ``t`` (s).
 
-        While the line of footprints, centred on the estimate and laid along the major axis of
-        its covariance, would cover at least ``chase_coverage`` of the target's position belief,
-        the team follows the estimate (right after a loss the belief is still narrow). Beyond
-        that the belief is too wide to watch at once, and the centre of the line runs out of the
-        anchor (the last sighting) along a spiral whose turns are one line width apart; the line
-        lies along the radius, so the spiral's turns tile the plane around the anchor."""
+        The probable region is the smallest axis-aligned box, inside the workspace, that holds
+        the ``coverage_sigmas`` box of the belief about its mean *and* about the last sighting:
+        the estimate of a target nobody sees coasts on at its last velocity, while a target that
+        turned is still near where it was seen. While the line of footprints covers the region
+        the team holds it over the region's centre (right after a loss); otherwise the line sweeps
+        the region in a lawnmower pass at ``sweep_speed``, and at the end of a pass the next is
+        planned over the region of that moment, which has grown meanwhile."""
         layout = self.model.layout
         mean = np.asarray(mean, float)
         quads = mean[layout.quads].reshape(-1, 3)
         p = layout.target_position
-        mean_xy, cov_xy = mean[p], np.asarray(cov, float)[p, p]
-        values, vectors = np.linalg.eigh(0.5 * (cov_xy + cov_xy.T))
-        chase = self._line(self.workspace.clip(mean_xy), vectors[:, 1], quads)
-        if self.covered_fraction(chase, mean_xy, cov_xy) >= self.settings.chase_coverage:
-            self.spiral_t = t
-            return chase
-        if self.spiral_t is None:
-            self.spiral_t = t
-        travelled = self.settings.sweep_speed * (t - max(self.anchor_t, self.spiral_t))
-        radius, angle = spiral_point(self.line_width, travelled)
-        if radius > self.max_radius:  # the whole workspace was swept: start over
-            period = 0.5 * self.max_radius**2 * 2.0 * math.pi / self.line_width
-            radius, angle = spiral_point(self.line_width, travelled % period)
-        radial = np.array([math.cos(angle), math.sin(angle)])
-        return self._line(self.anchor + radius * radial, radial, quads)
+        mean_xy, cov_xy = self.workspace.clip(mean[p]), np.asarray(cov, float)[p, p]
+        centre, sizes = self.probable_region(mean_xy, cov_xy)
+        if np.all(sizes <= [self.line_length / 2.0, self.half_width]) or np.all(
+            sizes <= [self.half_width, self.line_length / 2.0]
+        ):
+            self._pass = None
+            direction = np.array([1.0, 0.0]) if sizes[0] >= sizes[1] else np.array([0.0, 1.0])
+            return self._line(centre, direction, quads)
+        speed = self.settings.sweep_speed
+        if self._pass is None or speed * (t - self._pass_t) >= self._pass.length:
+            axes = np.eye(2) if sizes[0] >= sizes[1] else np.eye(2)[:, ::-1]
+            ordered = sizes if sizes[0] >= sizes[1] else sizes[::-1]
+            start = quads[:, :2].mean(axis=0)
+            self._pass, self._pass_t = plan_pass(start, centre, axes, ordered, self.line_length, self.workspace), t
+        centre = self._pass.point(speed * (t - self._pass_t))
+        return self._line(centre, self._pass.across, quads)
+
+    def probable_region(self, mean_xy: np.ndarray, cov_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centre and half-sizes (x, y) of the probable region (see :meth:`goals`), m."""
+        half = self.settings.coverage_sigmas * np.sqrt(np.maximum(np.diag(cov_xy), 0.0))
+        low = np.minimum(mean_xy, self.last_seen) - half
+        high = np.maximum(mean_xy, self.last_seen) + half
+        low = np.maximum(low, [self.workspace.x_min, self.workspace.y_min])
+        high = np.minimum(high, [self.workspace.x_max, self.workspace.y_max])
+        return (low + high) / 2.0, np.maximum(high - low, 0.0) / 2.0
 
     def controls(self, mean: np.ndarray, cov: np.ndarray, t: float) -> np.ndarray:
         """Velocity commands ``(1, n, 3)`` (m/s) towards the search points, inside the bounds."""
@@ -189,10 +228,17 @@ class RecoveringPlanner:
         self.search = TargetSearch(model, settings)
         self.reset()
 
+    def __getattr__(self, name: str):
+        # Anything else is the wrapped planner's (e.g. the level-based topology_history).
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
     def reset(self) -> None:
         self.inner.reset()
         self.state = TrackingState.TRACKING
         self._inner_active = True
+        self._last_confident: np.ndarray | None = None
 
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         started = time.perf_counter()
@@ -207,9 +253,11 @@ class RecoveringPlanner:
             if previous is TrackingState.LOST and not self._inner_active:
                 self.inner.reset()
             self._inner_active = True
+            if math.sqrt(trace / 2.0) < self.settings.found_std:
+                self._last_confident = mean[p].copy()
             return self.inner.plan(mean, cov, t)
         if previous is TrackingState.TRACKING:
-            self.search.start(mean, cov, t)
+            self.search.start(mean, cov, t, self._last_confident)
             self._inner_active = False
             controls, status = self.search.controls(mean, cov, t), PlanStatus.LOST
         elif self.search.observe(mean, cov, t) or t - self.search.sighted_t <= self.settings.hold_s:

@@ -159,7 +159,7 @@ def _help(*command: str) -> str:
                 "(default: --obs-range, else 3.5)",
             ],
         ),
-        (("experiment", "table1"), ["(default ours,no-occlusion,random,lattice)"]),
+        (("experiment", "table1"), ["(default ours,no-occlusion,random,lattice,level-based,hover)"]),
         (("bench", "planner"), ["target path, initial estimate and noise (default 0)"]),
         (("bench", "pfuclt"), ["estimator to time (default pfuclt)", "seed S + N, the estimator seed S (default 0)"]),
         (("simulate",), ["./scenarios", "share/occtrack/scenarios"]),

@@ -12,7 +12,8 @@ import argparse
 from pathlib import Path
 
 PLANNER_EXPERIMENTS = {
-    "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk} x {ours, no-occlusion, random, lattice}",
+    "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk, random_walk_persistent} x {ours, no-occlusion, "
+    "random, lattice, level-based, hover}, 95 % intervals and paired differences",
     "fig4": "Fig. 4: planning horizons 2, 5, 10 (figure eight)",
     "fig6": "Fig. 6: 1, 3 and 5 quadrotors (figure eight)",
     "fig7": "Fig. 7: with and without occlusion reasoning on the three trajectories",
@@ -42,10 +43,62 @@ def register(subparsers) -> None:
             )
             sub.add_argument(
                 "--methods",
-                default="ours,no-occlusion,random,lattice",
-                help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice)",
+                default="ours,no-occlusion,random,lattice,level-based,hover",
+                help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice,level-based,"
+                "hover)",
             )
         sub.set_defaults(handler=run_experiment, experiment_name=name)
+    _register_robustness(names)
+
+
+def _register_robustness(names) -> None:
+    description = (
+        "target losses and re-acquisition: figure8, spiral, figure8_fast, zigzag x ours, no-occlusion, random, "
+        "lattice, level-based, chain, hover"
+    )
+    sub = names.add_parser("robustness", help=description, description=description)
+    sub.add_argument("--runs", type=int, default=30, help="seeded runs per cell; run k uses seed S + k (default 30)")
+    sub.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+    sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
+    sub.add_argument(
+        "--out", type=Path, default=Path("runs") / "robustness", help="output folder (default runs/robustness)"
+    )
+    sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    sub.add_argument(
+        "--trajectories",
+        default="figure8,spiral,figure8_fast,zigzag",
+        help="comma-separated scenario names (default figure8,spiral,figure8_fast,zigzag)",
+    )
+    sub.add_argument(
+        "--methods",
+        default="ours,no-occlusion,random,lattice,level-based,chain,hover",
+        help="comma-separated planners (default ours,no-occlusion,random,lattice,level-based,chain,hover)",
+    )
+    sub.add_argument("--quiet", action="store_true", help="no progress bar")
+    sub.set_defaults(handler=run_robustness_experiment)
+
+
+def run_robustness_experiment(args: argparse.Namespace) -> int:
+    from occtrack.errors import InputError
+    from occtrack.experiments.robustness import RobustnessOptions, run_robustness
+    from occtrack.scenario import load_scenario
+    from occtrack.sim.planner_registry import check_planner_name
+
+    if args.runs < 1 or args.workers < 1 or (args.steps is not None and args.steps < 1):
+        raise InputError("--runs, --workers and --steps: must be >= 1")
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    trajectories = tuple(t.strip() for t in args.trajectories.split(",") if t.strip())
+    if not methods or not trajectories:
+        raise InputError("--methods and --trajectories: give at least one name")
+    for method in methods:
+        check_planner_name(method, "--methods")
+    for trajectory in trajectories:
+        load_scenario(trajectory)
+    options = RobustnessOptions(args.runs, args.seed, args.steps, args.workers, args.quiet, trajectories, methods)
+    payload = run_robustness(args.out, options)
+    print((args.out / "robustness.md").read_text())
+    print(f"wrote {args.out}/robustness.json, robustness.md and {len(payload['figures'])} figures")
+    return 0
 
 
 def run_experiment(args: argparse.Namespace) -> int:

@@ -10,18 +10,19 @@ method, and the top view of run 0 of each cell.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from occtrack.experiments.paper_values import TABLE1
 from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_samples
+from occtrack.experiments.statistics import confidence_interval, paired_difference
 from occtrack.metrics import run_metrics, summarize
 from occtrack.scenario import load_scenario, scenario_from_mapping, scenario_to_mapping
 
 TRAJECTORIES = ("figure8", "spiral", "random_walk")
-TABLE1_METHODS = ("ours", "no-occlusion", "random", "lattice")
+TABLE1_TRAJECTORIES = (*TRAJECTORIES, "random_walk_persistent")
+TABLE1_METHODS = ("ours", "no-occlusion", "random", "lattice", "level-based", "hover")
 
 
 @dataclass(frozen=True)
@@ -96,14 +97,19 @@ def _fmt(mean: float, std: float) -> str:
     return f"{mean:.2g} ± {std:.2g}"
 
 
-def _relative(values: dict[str, float]) -> dict[str, float]:
-    """The paper's relative factors: the worst method's value over each method's value."""
-    worst = max(values.values())
-    return {k: (worst / v if v > 0 else math.inf) for k, v in values.items()}
+def _per_seed(grouped: dict[str, list], label: str, key: str) -> list[float]:
+    return [run_metrics(log)[key] for log in sorted(grouped[label], key=lambda log: log.seed)]
 
 
-def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajectories=TRAJECTORIES) -> dict:
-    """Table I: 3 quadrotors x trajectories x methods, mean and max tracking error over runs."""
+def _ci(values) -> str:
+    mean, low, high = confidence_interval(values)
+    return f"{mean:.3g} [{low:.3g}, {high:.3g}]"
+
+
+def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajectories=TABLE1_TRAJECTORIES) -> dict:
+    """Table I: 3 quadrotors x trajectories x methods: mean and max tracking error with 95 %
+    intervals, mean squared error, mean target covariance trace, the paper's values, and the
+    paired per-seed difference of ``ours`` against every other method."""
     scenarios = {name: load_scenario(name) for name in trajectories}
     samples = options.samples
     sqp_ms = None
@@ -119,50 +125,110 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
             labelled[label] = scenario
     grouped = _grid(groups, options)
     summary = _summaries(grouped)
+    keys = (
+        ("mean error (m)", "mean_error_m"),
+        ("max error (m)", "max_error_m"),
+        ("mean squared error (m²)", "mean_squared_error_m2"),
+        ("mean tr(Σ_target) (m²)", "mean_target_cov_trace"),
+    )
     lines = [
-        "# Table I: 3 quadrotors, tracking error (m), mean ± std over runs",
+        "# Table I: 3 quadrotors, tracking error: mean over runs [95 % confidence interval]",
         "",
         f"{options.runs} runs per cell, seeds {options.seed}..{options.seed + options.runs - 1}; sampling "
         f"planners use K = {samples} candidates"
         + (f" (calibrated to the SQP's median step of {sqp_ms:.1f} ms)" if sqp_ms else "")
-        + ".",
-        "Relative factors as in the paper: the worst method's value over each method's value.",
+        + ". `hover` (no control) shows how hard each trajectory is; `random_walk_persistent` is not in "
+        "the paper. Paper values are mean ± std over its 10 runs.",
         "",
         "| trajectory | metric | " + " | ".join(methods) + " |",
         "| --- | --- | " + " | ".join("---" for _ in methods) + " |",
     ]
+    paired: dict[str, dict] = {}
     for trajectory in trajectories:
-        for metric, key in (("avg. max tracking error", "max_error_m"), ("avg. tracking error", "mean_error_m")):
-            ours = {m: summary[f"{trajectory}/{m}"][key] for m in methods}
-            stds = {m: summary[f"{trajectory}/{m}"][key + "_std"] for m in methods}
-            paper_key = "max" if key == "max_error_m" else "mean"
-            paper = {m: TABLE1[trajectory][m][paper_key] for m in methods if m in TABLE1[trajectory]}
-            rel, paper_rel = _relative(ours), _relative({m: v[0] for m, v in paper.items()})
-            lines.append(
-                f"| {trajectory} | {metric} (occtrack) | " + " | ".join(_fmt(ours[m], stds[m]) for m in methods) + " |"
-            )
-            lines.append(
-                f"| {trajectory} | {metric} (paper) | "
-                + " | ".join(_fmt(*paper[m]) if m in paper else "n/a" for m in methods)
-                + " |"
-            )
-            lines.append(f"| {trajectory} | rel. (occtrack) | " + " | ".join(f"{rel[m]:.3g}x" for m in methods) + " |")
-            lines.append(
-                f"| {trajectory} | rel. (paper) | "
-                + " | ".join(f"{paper_rel[m]:.3g}x" if m in paper_rel else "n/a" for m in methods)
-                + " |"
-            )
+        for metric, key in keys:
+            cells = [_ci(_per_seed(grouped, f"{trajectory}/{m}", key)) for m in methods]
+            lines.append(f"| {trajectory} | {metric} | " + " | ".join(cells) + " |")
+            paper_key = {"mean_error_m": "mean", "max_error_m": "max"}.get(key)
+            if paper_key and trajectory in TABLE1:
+                paper = TABLE1[trajectory]
+                row = [_fmt(*paper[m][paper_key]) if m in paper else "n/a" for m in methods]
+                lines.append(f"| {trajectory} | {metric}, paper | " + " | ".join(row) + " |")
+        if "ours" in methods:
+            ours = _per_seed(grouped, f"{trajectory}/ours", "mean_error_m")
+            for method in methods:
+                if method == "ours":
+                    continue
+                paired[f"{trajectory}/ours-{method}"] = paired_difference(
+                    ours, _per_seed(grouped, f"{trajectory}/{method}", "mean_error_m")
+                )
+            row = ["-" if m == "ours" else _paired_text(paired[f"{trajectory}/ours-{m}"]) for m in methods]
+            lines.append(f"| {trajectory} | ours − method, mean error (m) | " + " | ".join(row) + " |")
+    lines += ["", PAPER_SCALE_NOTE]
     figures = _figures(out, "table1", grouped, labelled, {t: [f"{t}/{m}" for m in methods] for t in trajectories})
+    if "level-based" in methods and "figure8" in trajectories:
+        figures.append(
+            str(plot_level_topology(labelled["figure8/level-based"], options.seed, out / "fig8_topology.png"))
+        )
     payload = {
         "experiment": "table1",
         "samples": samples,
         "sqp_ms_calibration": sqp_ms,
         "cells": summary,
+        "paired_mean_error_m": paired,
         "paper": TABLE1,
         "figures": figures,
     }
     _write(out, "table1", payload, "\n".join(lines) + "\n")
     return payload
+
+
+def _paired_text(result: dict) -> str:
+    low, high = result["ci"]
+    mark = {"lower": " (ours lower)", "higher": " (ours higher)", "n.s.": " (n.s.)"}[result["verdict"]]
+    return f"{result['mean']:+.3g} [{low:+.3g}, {high:+.3g}]{mark}"
+
+
+#: Why the paper's millimetre values are below ours, stated as a hypothesis.
+PAPER_SCALE_NOTE = (
+    "The paper's errors (0.5-3.7 mm) are below what a Kalman filter can reach with its stated noise: "
+    "with σ = 2 cm growing with d⁴ and three observers at 10 Hz, an idealised filter with perfectly "
+    "known observer positions gives 10-16 mm on these paths. A hypothesis, not a fact: the paper's "
+    "values may be a squared error or a covariance trace labelled in metres; compare them with the "
+    "mean squared error and mean trace rows above."
+)
+
+
+def plot_level_topology(scenario, seed: int, path: Path) -> Path:
+    """Paper Fig. 8: the level of every quadrotor over time for the level-based method (one run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from occtrack.models import TeamModel
+    from occtrack.sim.planner_registry import make_planner
+    from occtrack.sim.run import planner_rng, simulate
+
+    planner = make_planner("level-based", scenario, TeamModel.from_scenario(scenario), planner_rng(seed))
+    simulate(scenario, planner, seed)
+    history = planner.topology_history
+    n = scenario.n_quads
+    levels = np.array([[next(k for k, level in enumerate(top) if q in level) for q in range(n)] for top in history])
+    t = np.arange(len(history)) * scenario.dt
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for q in range(n):
+        ax.step(t, levels[:, q] + 0.06 * (q - (n - 1) / 2), where="post", label=f"q{q}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("level (0: top)")
+    ax.invert_yaxis()
+    ax.set_yticks(range(n))
+    ax.set_title(f"{scenario.name}: level-based topology over time (paper Fig. 8), seed {seed}")
+    ax.legend(loc="upper right", ncol=n, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _simple_table(title: str, summary: dict) -> str:
