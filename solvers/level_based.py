@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
-from occtrack.belief import information_update, predict, target_cov_trace
+from occtrack.belief import information_update, target_cov_trace
 from occtrack.models import GLOBAL_CAMERA, TARGET, TeamModel
 from occtrack.visibility import signed_distances
 from solvers.base import Plan, PlanStats, PlanStatus
@@ -127,6 +127,37 @@ def level_altitudes(topology: Topology, n: int, settings: LevelSettings) -> np.n
     return altitudes
 
 
+def _sensing_function(model: TeamModel, horizon: int, altitude_gain: float) -> ca.Function:
+    """SX function ``(u_planar, mean0, allowed, altitudes) -> weights (m x horizon)``: the
+    information weight ``1 / r`` of every allowed, visible measurement at each predicted mean."""
+    layout = model.layout
+    n, dim, m = layout.n_quads, layout.dim, len(model.measurements)
+    u, mean, allowed, altitudes = (
+        ca.SX.sym("u", 2 * n),
+        ca.SX.sym("mean", dim),
+        ca.SX.sym("allowed", m),
+        ca.SX.sym("alt", n),
+    )
+    inputs = [u, mean, allowed, altitudes]
+    A, B = ca.DM(model.transition), ca.DM(model.control_matrix)
+    columns = []
+    for _ in range(horizon):
+        z = ca.vertcat(*[mean[3 * i + 2] for i in range(n)])
+        vz = ca.fmin(ca.fmax(altitude_gain * (altitudes - z), -model.max_speed), model.max_speed)
+        control = ca.vertcat(*[ca.vertcat(u[2 * i], u[2 * i + 1], vz[i]) for i in range(n)])
+        mean = ca.mtimes(A, mean) + ca.mtimes(B, control)
+        sd = signed_distances(model, mean)
+        columns.append(
+            ca.vertcat(
+                *[
+                    allowed[k] * ca.if_else(sd[k] < 0, 1.0, 0.0) / model.noise_variance(model.distance_sq(mean, meas))
+                    for k, meas in enumerate(model.measurements)
+                ]
+            )
+        )
+    return ca.Function("level_sensing", inputs, [ca.horzcat(*columns)])
+
+
 @functools.lru_cache(maxsize=8)
 def horizon_cost(model: TeamModel, horizon: int, discount: float, altitude_gain: float) -> ca.Function:
     """CasADi function ``(u_planar (2n), p) -> sum_k discount^k tr(Sigma_{k+1}^targ)``.
@@ -134,30 +165,24 @@ def horizon_cost(model: TeamModel, horizon: int, discount: float, altitude_gain:
     ``p = [mean; vec(cov); allowed (one 0/1 per measurement); altitudes (n)]``. The planar
     controls are held over the horizon; the vertical velocity steers to the level altitudes;
     a measurement counts (weight ``1 / r``) when allowed and its signed distance is negative
-    at the predicted mean (binary availability)."""
+    at the predicted mean (binary availability). The scalar part (means, visibility, noise)
+    is one SX function; the covariance recursion is dense MX, which evaluates several times
+    faster than one flat SX expression."""
     layout = model.layout
     n, dim, m = layout.n_quads, layout.dim, len(model.measurements)
-    u = ca.SX.sym("u", 2 * n)
-    p = ca.SX.sym("p", dim + dim * dim + m + n)
-    mean = p[:dim]
+    sensing = _sensing_function(model, horizon, altitude_gain)
+    u = ca.MX.sym("u", 2 * n)
+    p = ca.MX.sym("p", dim + dim * dim + m + n)
+    mean0 = p[:dim]
     cov = ca.reshape(p[dim : dim + dim * dim], dim, dim)
-    allowed = p[dim + dim * dim : dim + dim * dim + m]
-    altitudes = p[dim + dim * dim + m :]
-    cost = 0.0
-    weight = 1.0
-    for _ in range(horizon):
-        z = ca.vertcat(*[mean[3 * i + 2] for i in range(n)])
-        vz = ca.fmin(ca.fmax(altitude_gain * (altitudes - z), -model.max_speed), model.max_speed)
-        control = ca.vertcat(*[ca.vertcat(u[2 * i], u[2 * i + 1], vz[i]) for i in range(n)])
-        mean, cov = predict(model, mean, cov, control)
-        sd = signed_distances(model, mean)
-        weights = [
-            allowed[k] * ca.if_else(sd[k] < 0, 1.0, 0.0) / model.noise_variance(model.distance_sq(mean, meas))
-            for k, meas in enumerate(model.measurements)
-        ]
-        cov = information_update(model, cov, ca.vertcat(*weights))
-        cost = cost + weight * target_cov_trace(model, cov)
-        weight *= discount
+    weights = sensing(u, mean0, p[dim + dim * dim : dim + dim * dim + m], p[dim + dim * dim + m :])
+    A, Q = ca.DM(model.transition), ca.DM(model.process_noise)
+    cost, discount_k = 0.0, 1.0
+    for k in range(horizon):
+        cov = ca.mtimes(ca.mtimes(A, cov), A.T) + Q
+        cov = information_update(model, cov, weights[:, k])
+        cost = cost + discount_k * target_cov_trace(model, cov)
+        discount_k *= discount
     return ca.Function("level_cost", [u, p], [cost])
 
 
