@@ -95,6 +95,10 @@ class BoxQP:
 
     def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
         rows, cols = self._order
+        # A ridge of 1e-10 of the largest curvature keeps OSQP's KKT matrix quasidefinite when
+        # the quasi-Newton matrix spans 14 orders of magnitude (a lost target's trace weighted
+        # by alpha = 1e6); OSQP otherwise refuses the update and solves with the old matrix.
+        B = B + (1e-10 * max(float(np.max(np.abs(np.diag(B)))), 1e-12)) * np.eye(self.size)
         self.solver.update(Px=B[rows, cols], q=g, l=lower, u=upper)
         result = self.solver.solve(raise_error=False)
         # An inexact step (OSQP's iteration limit) is still feasible once clipped to the box, and
