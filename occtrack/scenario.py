@@ -10,7 +10,6 @@ values are rejected with an :class:`~occtrack.errors.InputError` that names the 
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -20,6 +19,14 @@ from typing import Any
 
 from occtrack.config import describe, from_mapping, setting, to_mapping
 from occtrack.errors import InputError
+from occtrack.scenario_tables import (  # noqa: F401  (re-exported: a scenario's vocabulary)
+    CameraSettings,
+    GlobalCameraSettings,
+    PlannerSettings,
+    QuadrotorSettings,
+    TargetSettings,
+    TrackingSettings,
+)
 from occtrack.trajectory_settings import (  # noqa: F401  (re-exported: part of a scenario's vocabulary)
     TRAJECTORY_KINDS,
     Figure8Trajectory,
@@ -32,222 +39,6 @@ from occtrack.trajectory_settings import (  # noqa: F401  (re-exported: part of 
     WaypointsTrajectory,
     trajectory_outside,
 )
-
-
-@dataclass(frozen=True)
-class CameraSettings:
-    """A down-looking camera that sees a truncated pyramid (paper Sec. III-D, Fig. 3).
-
-    The default half-angle is a narrow 0.35 rad (the paper says "very narrow" without a number);
-    the noise growth ``k`` = 1 m^-2 makes the standard deviation double near 1.2 m and reach
-    0.18 m at the 3 m far plane, so distance matters across the working range. Hausman's
-    earlier tracker used k = 5 with sigma = 0.03 m, which leaves almost no information at 2 m.
-    """
-
-    half_angle_x: float = setting(
-        0.35,
-        unit="rad",
-        doc="half field-of-view angle about the camera's y axis (spans x)",
-        min=0.0,
-        max=1.5,
-        exclusive_min=True,
-    )
-    half_angle_y: float = setting(
-        0.35,
-        unit="rad",
-        doc="half field-of-view angle about the camera's x axis (spans y)",
-        min=0.0,
-        max=1.5,
-        exclusive_min=True,
-    )
-    near: float = setting(0.05, unit="m", doc="nearest visible depth below the camera", min=0.0)
-    far: float = setting(
-        3.0,
-        unit="m",
-        doc="farthest visible depth below the camera (the pyramid is 3 m deep in the paper)",
-        min=0.0,
-        exclusive_min=True,
-    )
-    noise_std: float = setting(
-        0.02,
-        unit="m",
-        doc="measurement standard deviation at zero distance (sigma of R = sigma^2 (1 + k^2 d^4) I)",
-        min=0.0,
-        exclusive_min=True,
-    )
-    noise_growth: float = setting(
-        1.0,
-        unit="1/m^2",
-        doc="k of R = sigma^2 (1 + k^2 d^4) I: quartic growth of the covariance with distance",
-        min=0.0,
-    )
-
-    def __post_init__(self) -> None:
-        if self.near >= self.far:
-            raise ValueError(f"near: must be smaller than far ({self.far} m), got {self.near} m")
-
-
-@dataclass(frozen=True)
-class GlobalCameraSettings:
-    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin)."""
-
-    position: Vec3 = setting((0.0, 0.0, 4.0), unit="m", doc="camera position in the world frame")
-
-
-@dataclass(frozen=True)
-class QuadrotorSettings:
-    """The team of quadrotors: single integrators with velocity controls (paper Sec. III-B.3)."""
-
-    count: int = setting(3, doc="number of quadrotors", min=1, max=64)
-    initial_positions: tuple[Vec3, ...] = setting(
-        (),
-        unit="m",
-        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: a ring of 0.4 m radius "
-        "with altitudes from 2.6 m down to 1.4 m",
-    )
-    body_radius: float = setting(
-        0.15, unit="m", doc="radius of the horizontal disc a quadrotor occupies; it occludes cameras above it", min=0.0
-    )
-    motion_noise_std: float = setting(
-        0.1,
-        unit="m/s",
-        doc="velocity noise of the true motion (paper Sec. IV), also the filter's process noise",
-        min=0.0,
-    )
-    max_speed: float = setting(
-        1.0, unit="m/s", doc="control bound per axis, |u| <= max_speed (paper Sec. IV)", min=0.0, exclusive_min=True
-    )
-    initial_std: float = setting(
-        0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
-    )
-
-    def __post_init__(self) -> None:
-        if self.initial_positions and len(self.initial_positions) != self.count:
-            raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
-
-    def start_positions(self) -> tuple[Vec3, ...]:
-        """The configured start positions, or the default ring layout."""
-        if self.initial_positions:
-            return self.initial_positions
-        positions = []
-        for i in range(self.count):
-            angle = 2.0 * math.pi * i / self.count
-            altitude = 2.6 - 1.2 * i / max(self.count - 1, 1)
-            positions.append((0.4 * math.cos(angle), 0.4 * math.sin(angle), altitude))
-        return tuple(positions)
-
-
-@dataclass(frozen=True)
-class TargetSettings:
-    """The ground target and the constant-velocity model the filter keeps of it (paper Sec. IV)."""
-
-    accel_std: float = setting(
-        0.5,
-        unit="m/s^2",
-        doc="white-acceleration noise of the filter's constant-velocity model",
-        min=0.0,
-        exclusive_min=True,
-    )
-    initial_std: float = setting(
-        0.05, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
-    )
-    initial_velocity_std: float = setting(
-        0.2,
-        unit="m/s",
-        doc="standard deviation of the initial velocity estimate, per axis",
-        min=0.0,
-        exclusive_min=True,
-    )
-
-
-@dataclass(frozen=True)
-class TrackingSettings:
-    """When the target counts as lost, where it can be, and whether planners search for it
-    (:mod:`occtrack.tracking`). The paper assumes tracking never fails (Sec. III-A)."""
-
-    workspace: Vec4 = setting(
-        (-5.0, 5.0, -5.0, 5.0),
-        unit="m",
-        doc="[x_min, x_max, y_min, y_max] the target moves in; its estimate is kept inside",
-    )
-    lost_std: float = setting(
-        0.15,
-        unit="m",
-        doc="target position std sqrt(tr(Sigma_target) / 2) above which the target counts as lost",
-        min=0.0,
-        exclusive_min=True,
-    )
-    found_std: float = setting(
-        0.1,
-        unit="m",
-        doc="std below which a lost target counts as found again (hysteresis; below lost_std)",
-        min=0.0,
-        exclusive_min=True,
-    )
-    recovery: bool = setting(
-        True,
-        doc="optimising planners search for a lost target (climb, spread the cameras over its probable region, "
-        "sweep) and hand back once it is found",
-    )
-    search_altitude: float = setting(
-        0.0,
-        unit="m",
-        doc="altitude of the highest quadrotor in a search; 0: 0.3 m below the camera's far plane (the widest "
-        "view that motion noise does not push out of range)",
-        min=0.0,
-    )
-
-    def __post_init__(self) -> None:
-        x_min, x_max, y_min, y_max = self.workspace
-        if not (x_min < x_max and y_min < y_max):
-            raise ValueError(f"workspace: expected x_min < x_max and y_min < y_max, got {list(self.workspace)}")
-        if self.found_std >= self.lost_std:
-            raise ValueError(f"found_std: must be below lost_std ({self.lost_std} m), got {self.found_std} m")
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
-
-    method: str = setting(
-        "ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)"
-    )
-    horizon: int = setting(2, unit="steps", doc="planning horizon h", min=1, max=100)
-    alpha: float = setting(1e6, unit="1/m^2", doc="weight of tr(Sigma_target)", min=0.0)
-    beta: float = setting(1e2, unit="1/m^2", doc="weight of the collision cost", min=0.0)
-    gamma: float = setting(1.0, unit="s^2/m^2", doc="weight of |u|^2", min=0.0)
-    collision_distance_sq: float = setting(
-        0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0
-    )
-    availability_slope: float = setting(
-        5.0,
-        unit="1/m",
-        doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)",
-        min=0.0,
-        exclusive_min=True,
-    )
-    deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
-    visibility_margin_time: float = setting(
-        0.3,
-        unit="s",
-        doc="the target counts as visible (Eq. 7) only as far inside a view as it moves in this time at its "
-        "estimated speed; 0: the paper's availability",
-        min=0.0,
-    )
-    continuation: tuple[float, ...] = setting(
-        (),
-        unit="1/m",
-        doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); "
-        "empty: availability_slope alone",
-        min=0.0,
-        exclusive_min=True,
-    )
-    samples: int = setting(
-        200,
-        doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)",
-        min=1,
-        max=1_000_000,
-    )
 
 
 @dataclass(frozen=True)
@@ -300,6 +91,14 @@ def check_scenario(scenario: Scenario) -> Scenario:
     outside = trajectory_outside(scenario.trajectory, scenario.tracking.workspace)
     if outside:
         raise InputError(f"trajectory: {outside} lies outside tracking.workspace {list(scenario.tracking.workspace)}")
+    camera_z = scenario.global_camera.position[2]
+    for index, (_, _, z) in enumerate(scenario.quadrotors.start_positions()):
+        if z <= 0.0:
+            raise InputError(f"quadrotors.initial_positions[{index}]: z = {z:g} m is not above the ground (z > 0)")
+        if z >= camera_z:
+            raise InputError(
+                f"quadrotors.initial_positions[{index}]: z = {z:g} m is not below the global camera ({camera_z:g} m)"
+            )
     if scenario.tracking.search_altitude > scenario.camera.far:
         raise InputError(
             f"tracking.search_altitude: {scenario.tracking.search_altitude} m is above camera.far "
@@ -323,9 +122,12 @@ SCENARIO_DIRS = (
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """A scenario file by path, or by name in ``./scenarios/`` or :data:`SCENARIO_DIRS`."""
     candidate = Path(name_or_path)
+    if candidate.is_dir():
+        raise InputError(f"scenario {str(name_or_path)!r}: is a folder; give a scenario TOML file or a scenario name")
     searched = [candidate]
     if candidate.suffix != ".toml":
         searched += [directory / f"{candidate}.toml" for directory in (Path.cwd() / "scenarios", *SCENARIO_DIRS)]
+    searched = list(dict.fromkeys(searched))  # the same folder may be reached twice
     for path in searched:
         if path.is_file():
             return path
@@ -343,7 +145,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         trajectory = data.get("trajectory")
         if isinstance(trajectory, dict) and "file" in trajectory:
             data = {**data, "trajectory": _with_waypoints_file(trajectory, path.parent)}
-        return scenario_from_mapping(data)
+        # A file without a name is named after itself, so that its results go to their own folder.
+        return scenario_from_mapping({"name": path.stem, **data})
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 

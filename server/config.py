@@ -124,7 +124,18 @@ def _insert(config, key: str, value: Any, option: str) -> None:
     try:
         config.insert_json5(key, json.dumps(value))
     except Exception as exc:
-        raise InputError(f"{option}: {value!r} rejected by Zenoh: {exc}") from None
+        raise InputError(f"{option}: {value!r} rejected by Zenoh: {_zenoh_reason(exc)}") from None
+
+
+def _zenoh_reason(exc: Exception) -> str:
+    """The human part of a Zenoh error: its message without Rust source paths and debug wrappers."""
+    import re
+
+    text = str(exc)
+    match = re.search(r'msg: "(.*?)"', text)
+    reason = match.group(1) if match else text
+    reason = re.sub(r"\s+at \S+\.rs:\d+\.?", "", reason)
+    return reason.strip().rstrip(".")
 
 
 def _get(config, key: str) -> Any:

@@ -24,9 +24,11 @@ def register(subparsers) -> None:
     planner.add_argument("--quads", default="1,3,5,10", help="comma-separated team sizes (default 1,3,5,10)")
     planner.add_argument("--horizon", type=int, default=2, help="planning horizon in steps (default 2)")
     planner.add_argument("--steps", type=int, default=40, help="closed-loop MPC steps per team size (default 40)")
+    from occtrack.commands.groups import seed
+
     planner.add_argument(
         "--seed",
-        type=int,
+        type=seed,
         default=0,
         help="seed of each closed-loop simulation: target path, initial estimate and noise (default 0)",
     )

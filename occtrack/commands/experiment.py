@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from occtrack.commands.groups import seed
+
 PLANNER_EXPERIMENTS = {
     "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk, random_walk_persistent} x {ours, no-occlusion, "
     "random, lattice, level-based, hover}, 95 % intervals and paired differences",
@@ -29,7 +31,7 @@ def register(subparsers) -> None:
         sub.add_argument(
             "--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)"
         )
-        sub.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+        sub.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
         sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
         sub.add_argument("--out", type=Path, default=Path("runs") / name, help=f"output folder (default runs/{name})")
         sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
@@ -58,7 +60,7 @@ def _register_robustness(names) -> None:
     )
     sub = names.add_parser("robustness", help=description, description=description)
     sub.add_argument("--runs", type=int, default=30, help="seeded runs per cell; run k uses seed S + k (default 30)")
-    sub.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+    sub.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
     sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
     sub.add_argument(
         "--out", type=Path, default=Path("runs") / "robustness", help="output folder (default runs/robustness)"

@@ -24,6 +24,29 @@ def experiment_names(subparsers):
     return command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
 
 
+def seed(text: str) -> int:
+    """argparse type of ``--seed``: a non-negative integer (numpy's seeds are)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (a numpy seed), got {value}")
+    return value
+
+
+def endpoint(text: str) -> str:
+    """argparse type of a Zenoh endpoint option: ``<protocol>/<address>``."""
+    import argparse
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9_-]+/\S+", text):
+        raise argparse.ArgumentTypeError(f"expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447, got {text!r}")
+    return text
+
+
 def int_list(text: str, option: str) -> list[int]:
     """Comma-separated positive integers of ``option``; an :class:`InputError` otherwise."""
     from occtrack.errors import InputError

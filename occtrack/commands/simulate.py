@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from occtrack.commands.groups import endpoint, seed
+
 
 def register(subparsers) -> None:
     sim = subparsers.add_parser(
@@ -27,7 +29,7 @@ def register(subparsers) -> None:
     demo = subparsers.add_parser("demo", help="a short run of the default scenario, with figures")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     demo.add_argument("--method", default=None, help="planner (default: the scenario's)")
-    demo.add_argument("--steps", type=int, default=150, help="number of steps (default 150)")
+    demo.add_argument("--steps", type=int, default=150, help="number of steps, >= 1 (default 150)")
     demo.set_defaults(handler=run_demo)
 
     keys = subparsers.add_parser("scenario-keys", help="list every scenario key with its unit and default")
@@ -35,16 +37,27 @@ def register(subparsers) -> None:
     keys.set_defaults(handler=run_scenario_keys)
 
 
+#: Files a simulate run writes besides summary.json (removed by --overwrite).
+RUN_FILES = ("run_*.csv", "top_view_*.png", "error_and_covariance.png")
+
+
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default=None, help="planner name (default: the scenario's planner.method)")
     parser.add_argument("--runs", type=int, default=1, help="number of runs; run k uses seed S + k (default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="seed S of the first run (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
     parser.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>_<method>)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier run in the output folder (its summary.json, run_*.csv and figures); "
+        "without it such a folder is refused (default off)",
+    )
     parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
         "--via-zenoh",
+        type=endpoint,
         default=None,
         metavar="ENDPOINT",
         help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of "
@@ -64,7 +77,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     method = args.method or scenario.planner.method
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
     summary = simulate_runs(
-        scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet, via_zenoh=args.via_zenoh
+        scenario,
+        method,
+        args.runs,
+        args.seed,
+        args.steps,
+        out,
+        args.plot,
+        args.quiet,
+        via_zenoh=args.via_zenoh,
+        overwrite=args.overwrite,
     )
     print(
         f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
@@ -84,6 +106,7 @@ def simulate_runs(
     plot: bool,
     quiet: bool = False,
     via_zenoh: str | None = None,
+    overwrite: bool = False,
 ) -> dict:
     """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``.
     With ``via_zenoh`` (an endpoint), plan through the planning service there (the planner
@@ -93,6 +116,7 @@ def simulate_runs(
     from occtrack.errors import InputError, RemotePlanningError
     from occtrack.metrics import run_metrics, summarize
     from occtrack.models import TeamModel
+    from occtrack.outputs import prepare_output_folder
     from occtrack.plugins import PLANNER_TRANSPORTS, load
     from occtrack.sim.planner_registry import make_planner
     from occtrack.sim.run import planner_rng, simulate
@@ -102,7 +126,7 @@ def simulate_runs(
     make_planner(method, scenario, model, planner_rng(seed))  # reject an unknown name before any work
     remote_planner = None if via_zenoh is None else load(PLANNER_TRANSPORTS, "zenoh")
     steps = scenario.steps if steps is None else steps
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output_folder(out, "--out", overwrite, RUN_FILES)
     logs, per_run = [], []
     with tqdm(total=runs * steps, desc=f"{scenario.name}/{method}", unit="step", disable=quiet, file=sys.stderr) as bar:
         for k in range(runs):
@@ -139,11 +163,15 @@ def simulate_runs(
 def run_demo(args: argparse.Namespace) -> int:
     import json
 
+    from occtrack.errors import InputError
     from occtrack.scenario import load_scenario
 
+    if args.steps < 1:
+        raise InputError(f"--steps: must be >= 1, got {args.steps}")
     scenario = load_scenario("figure8")
     method = args.method or scenario.planner.method
-    summary = simulate_runs(scenario, method, 1, 0, args.steps, args.out, plot=True)
+    # The demo replaces its own previous output (it is run again and again).
+    summary = simulate_runs(scenario, method, 1, 0, args.steps, args.out, plot=True, overwrite=True)
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}, indent=2))
     print(f"figures: {', '.join(summary['figures'])}")
     return 0

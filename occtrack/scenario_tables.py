@@ -1,0 +1,227 @@
+"""The tables of a scenario file (Hausman et al. 2016, Sec. IV): ``[camera]``,
+``[global_camera]``, ``[quadrotors]``, ``[target]``, ``[tracking]`` and ``[planner]``, one frozen
+settings class each (units in the field docs; read and checked by :mod:`occtrack.scenario`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from occtrack.config import setting
+from occtrack.trajectory_settings import Vec3, Vec4
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """A down-looking camera that sees a truncated pyramid (paper Sec. III-D, Fig. 3).
+
+    The default half-angle is a narrow 0.35 rad (the paper says "very narrow" without a number);
+    the noise growth ``k`` = 1 m^-2 makes the standard deviation double near 1.2 m and reach
+    0.18 m at the 3 m far plane, so distance matters across the working range. Hausman's
+    earlier tracker used k = 5 with sigma = 0.03 m, which leaves almost no information at 2 m.
+    """
+
+    half_angle_x: float = setting(
+        0.35,
+        unit="rad",
+        doc="half field-of-view angle about the camera's y axis (spans x)",
+        min=0.0,
+        max=1.5,
+        exclusive_min=True,
+    )
+    half_angle_y: float = setting(
+        0.35,
+        unit="rad",
+        doc="half field-of-view angle about the camera's x axis (spans y)",
+        min=0.0,
+        max=1.5,
+        exclusive_min=True,
+    )
+    near: float = setting(0.05, unit="m", doc="nearest visible depth below the camera", min=0.0)
+    far: float = setting(
+        3.0,
+        unit="m",
+        doc="farthest visible depth below the camera (the pyramid is 3 m deep in the paper)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    noise_std: float = setting(
+        0.02,
+        unit="m",
+        doc="measurement standard deviation at zero distance (sigma of R = sigma^2 (1 + k^2 d^4) I)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    noise_growth: float = setting(
+        1.0,
+        unit="1/m^2",
+        doc="k of R = sigma^2 (1 + k^2 d^4) I: quartic growth of the covariance with distance",
+        min=0.0,
+    )
+
+    def __post_init__(self) -> None:
+        if self.near >= self.far:
+            raise ValueError(f"near: must be smaller than far ({self.far} m), got {self.near} m")
+
+
+@dataclass(frozen=True)
+class GlobalCameraSettings:
+    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin)."""
+
+    position: Vec3 = setting((0.0, 0.0, 4.0), unit="m", doc="camera position in the world frame")
+
+
+@dataclass(frozen=True)
+class QuadrotorSettings:
+    """The team of quadrotors: single integrators with velocity controls (paper Sec. III-B.3)."""
+
+    count: int = setting(3, doc="number of quadrotors", min=1, max=64)
+    initial_positions: tuple[Vec3, ...] = setting(
+        (),
+        unit="m",
+        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: a ring of 0.4 m radius "
+        "with altitudes from 2.6 m down to 1.4 m",
+    )
+    body_radius: float = setting(
+        0.15, unit="m", doc="radius of the horizontal disc a quadrotor occupies; it occludes cameras above it", min=0.0
+    )
+    motion_noise_std: float = setting(
+        0.1,
+        unit="m/s",
+        doc="velocity noise of the true motion (paper Sec. IV), also the filter's process noise",
+        min=0.0,
+    )
+    max_speed: float = setting(
+        1.0, unit="m/s", doc="control bound per axis, |u| <= max_speed (paper Sec. IV)", min=0.0, exclusive_min=True
+    )
+    initial_std: float = setting(
+        0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
+    )
+
+    def __post_init__(self) -> None:
+        if self.initial_positions and len(self.initial_positions) != self.count:
+            raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
+
+    def start_positions(self) -> tuple[Vec3, ...]:
+        """The configured start positions, or the default ring layout."""
+        if self.initial_positions:
+            return self.initial_positions
+        positions = []
+        for i in range(self.count):
+            angle = 2.0 * math.pi * i / self.count
+            altitude = 2.6 - 1.2 * i / max(self.count - 1, 1)
+            positions.append((0.4 * math.cos(angle), 0.4 * math.sin(angle), altitude))
+        return tuple(positions)
+
+
+@dataclass(frozen=True)
+class TargetSettings:
+    """The ground target and the constant-velocity model the filter keeps of it (paper Sec. IV)."""
+
+    accel_std: float = setting(
+        0.5,
+        unit="m/s^2",
+        doc="white-acceleration noise of the filter's constant-velocity model",
+        min=0.0,
+        exclusive_min=True,
+    )
+    initial_std: float = setting(
+        0.05, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
+    )
+    initial_velocity_std: float = setting(
+        0.2,
+        unit="m/s",
+        doc="standard deviation of the initial velocity estimate, per axis",
+        min=0.0,
+        exclusive_min=True,
+    )
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """When the target counts as lost, where it can be, and whether planners search for it
+    (:mod:`occtrack.tracking`). The paper assumes tracking never fails (Sec. III-A)."""
+
+    workspace: Vec4 = setting(
+        (-5.0, 5.0, -5.0, 5.0),
+        unit="m",
+        doc="[x_min, x_max, y_min, y_max] the target moves in; its estimate is kept inside",
+    )
+    lost_std: float = setting(
+        0.15,
+        unit="m",
+        doc="target position std sqrt(tr(Sigma_target) / 2) above which the target counts as lost",
+        min=0.0,
+        exclusive_min=True,
+    )
+    found_std: float = setting(
+        0.1,
+        unit="m",
+        doc="std below which a lost target counts as found again (hysteresis; below lost_std)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    recovery: bool = setting(
+        True,
+        doc="optimising planners search for a lost target (climb, spread the cameras over its probable region, "
+        "sweep) and hand back once it is found",
+    )
+    search_altitude: float = setting(
+        0.0,
+        unit="m",
+        doc="altitude of the highest quadrotor in a search; 0: 0.3 m below the camera's far plane (the widest "
+        "view that motion noise does not push out of range)",
+        min=0.0,
+    )
+
+    def __post_init__(self) -> None:
+        x_min, x_max, y_min, y_max = self.workspace
+        if not (x_min < x_max and y_min < y_max):
+            raise ValueError(f"workspace: expected x_min < x_max and y_min < y_max, got {list(self.workspace)}")
+        if self.found_std >= self.lost_std:
+            raise ValueError(f"found_std: must be below lost_std ({self.lost_std} m), got {self.found_std} m")
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
+
+    method: str = setting(
+        "ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)"
+    )
+    horizon: int = setting(2, unit="steps", doc="planning horizon h", min=1, max=100)
+    alpha: float = setting(1e6, unit="1/m^2", doc="weight of tr(Sigma_target)", min=0.0)
+    beta: float = setting(1e2, unit="1/m^2", doc="weight of the collision cost", min=0.0)
+    gamma: float = setting(1.0, unit="s^2/m^2", doc="weight of |u|^2", min=0.0)
+    collision_distance_sq: float = setting(
+        0.5, unit="m^2", doc="d_max of c_collision = sum max(d_max - |x_j - x_i|^2, 0)", min=0.0
+    )
+    availability_slope: float = setting(
+        5.0,
+        unit="1/m",
+        doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)",
+        min=0.0,
+        exclusive_min=True,
+    )
+    deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
+    visibility_margin_time: float = setting(
+        0.3,
+        unit="s",
+        doc="the target counts as visible (Eq. 7) only as far inside a view as it moves in this time at its "
+        "estimated speed; 0: the paper's availability",
+        min=0.0,
+    )
+    continuation: tuple[float, ...] = setting(
+        (),
+        unit="1/m",
+        doc="availability slopes solved in turn, each warm-started from the last (Patil's continuation); "
+        "empty: availability_slope alone",
+        min=0.0,
+        exclusive_min=True,
+    )
+    samples: int = setting(
+        200,
+        doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)",
+        min=1,
+        max=1_000_000,
+    )
