@@ -115,14 +115,24 @@ class PlanningProblem:
         return np.asarray(w, float).reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
 
 
+#: The margin never exceeds this share of the widest view's half-width (at the far plane): a
+#: margin the cameras cannot offer would flatten every target availability and lose the target.
+MAX_MARGIN_SHARE = 0.5
+
+
 def target_margin(model: TeamModel, mean: np.ndarray, margin_time: float) -> float:
     """How far inside a view the target must be to count as visible (m): the distance it covers
-    in ``margin_time`` (s) at its estimated speed. A target that turns while the estimate still
-    extrapolates its old heading departs from the prediction by about that much before the
-    estimator notices, so views that keep this margin do not lose it in a turn; a slow target
-    costs no margin and is watched from as close as the noise model makes best."""
+    in ``margin_time`` (s) at its estimated speed, at most :data:`MAX_MARGIN_SHARE` of the widest
+    footprint's half-width. A target that turns while the estimate still extrapolates its old
+    heading departs from the prediction by about that much before the estimator notices, so
+    views that keep this margin do not lose it in a turn; a slow target costs no margin and is
+    watched from as close as the noise model makes best."""
+    if margin_time <= 0:
+        return 0.0
     velocity = np.asarray(mean, float)[model.layout.target][2:4]
-    return float(margin_time * np.linalg.norm(velocity)) if margin_time > 0 else 0.0
+    view = model.view
+    cap = MAX_MARGIN_SHARE * view.far * min(view.tan_half_x, view.tan_half_y)
+    return float(min(margin_time * np.linalg.norm(velocity), cap))
 
 
 @functools.lru_cache(maxsize=16)
