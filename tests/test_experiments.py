@@ -31,13 +31,13 @@ def test_table1_writes_json_markdown_and_figures(tmp_path, capsys):
     payload = json.loads((out / "table1.json").read_text())
     assert payload["samples"] == 8
     assert set(payload["cells"]) == {
-        f"{t}/{m}" for t in ("figure8", "spiral", "random_walk") for m in ("ours", "random")
+        f"{t}/{m}" for t in ("figure8", "spiral", "random_walk", "random_walk_persistent") for m in ("ours", "random")
     }
     cell = payload["cells"]["spiral/ours"]
     assert len(cell["runs"]) == 1 and cell["runs"][0]["steps"] == 4
     markdown = (out / "table1.md").read_text()
     assert "0.0015 ± 0.00088" in markdown  # the paper's spiral value for ours, beside ours
-    assert "rel. (paper)" in markdown and "rel. (occtrack)" in markdown
+    assert "mean squared error (m²)" in markdown and "mean tr(Σ_target) (m²)" in markdown
     assert all((out / f.split("/")[-1]).exists() for f in payload["figures"])
     assert "wrote" in capsys.readouterr().out
 
