@@ -14,13 +14,13 @@ import argparse
 import os
 import sys
 
-from occtrack.commands import experiment, simulate
+from occtrack.commands import bench_recording, experiment, simulate
 from occtrack.errors import InputError
 from occtrack.pfuclt import commands as pfuclt_commands
 from occtrack.plugins import COMMANDS, contributions
 
 #: occtrack's own command modules, in the order they appear in ``--help``; contributed ones follow.
-COMMAND_MODULES = (simulate, experiment, pfuclt_commands)
+COMMAND_MODULES = (simulate, experiment, pfuclt_commands, bench_recording)
 
 
 #: Options whose value is a comma-separated list of numbers that may start with a minus sign

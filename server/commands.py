@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
+from server import view_command
 from server.config import DEFAULT_ENDPOINT
+from server.signals import serve_until_signal as _serve_until_signal
 
 
 def register(subparsers) -> None:
@@ -45,6 +46,7 @@ def register(subparsers) -> None:
     _register_router(services)
     serve.set_defaults(handler=lambda args: _no_service(serve))
     _register_bench(subparsers)
+    view_command.register(subparsers)
 
 
 DEFAULT_PLANNER_ENDPOINT = DEFAULT_ROUTER_ENDPOINT = DEFAULT_ENDPOINT
@@ -215,52 +217,6 @@ def run_bench_service(args: argparse.Namespace) -> int:
 def _no_service(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
     return 2
-
-
-class SignalStop:
-    """A stop flag that signal handlers may set: ``threading.Event.set`` takes a plain lock,
-    and a handler that runs while the main thread holds it (inside ``Event.wait``), or a
-    second signal arriving during the first handler, deadlocks the process. Here the
-    handler only assigns a boolean and ``wait`` polls."""
-
-    def __init__(self) -> None:
-        self._set = False
-
-    def set(self) -> None:
-        self._set = True
-
-    def is_set(self) -> bool:
-        return self._set
-
-    def wait(self, timeout: float) -> bool:
-        import time
-
-        deadline = time.monotonic() + timeout
-        while not self._set and time.monotonic() < deadline:
-            time.sleep(min(0.02, timeout))
-        return self._set
-
-
-def _serve_until_signal(run) -> Any:
-    """Run ``run(stop)`` with SIGINT and SIGTERM setting ``stop`` (a :class:`SignalStop`).
-
-    The first signal starts the shutdown and makes both signals ignored from then on: a
-    second one (a double Ctrl-C, or ``timeout`` forwarding the signal ``pkill`` also sent)
-    must neither interrupt the close nor, once Python's finalisation has put the default
-    handlers back, kill the process with a non-zero status. The close itself is bounded.
-    """
-    import signal
-
-    stop = SignalStop()
-
-    def on_signal(signum, frame) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
-    return run(stop)
 
 
 def run_estimator(args: argparse.Namespace) -> int:

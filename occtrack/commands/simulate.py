@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -50,6 +51,23 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of "
         "in-process; same results for the same seed (docs/protocol.md)",
     )
+    viz = parser.add_argument_group(
+        "recording and live view (docs/visualisation.md; needs the viz extra: pip install 'occtrack[viz]')"
+    )
+    viz.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the runs for Foxglove: FILE.mcap, or FILE_<seed>.mcap for each run when --runs > 1 "
+        "(default: no recording); an existing file is refused unless --overwrite-record",
+    )
+    viz.add_argument("--overwrite-record", action="store_true", help="replace existing --record files")
+    viz.add_argument(
+        "--live", action="store_true", help="serve the runs live to Foxglove (WebSocket on 127.0.0.1, see --port)"
+    )
+    viz.add_argument("--port", type=int, default=8765, help="port of --live (default 8765; 0: any free port)")
+    viz.add_argument("--realtime", action="store_true", help="pace the runs to their simulated time (for --live)")
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -60,11 +78,21 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise InputError(f"--runs: must be >= 1, got {args.runs}")
     if args.steps is not None and args.steps < 1:
         raise InputError(f"--steps: must be >= 1, got {args.steps}")
+    viz = _viz_settings(args)
     scenario = load_scenario(args.scenario)
     method = args.method or scenario.planner.method
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
     summary = simulate_runs(
-        scenario, method, args.runs, args.seed, args.steps, out, args.plot, args.quiet, via_zenoh=args.via_zenoh
+        scenario,
+        method,
+        args.runs,
+        args.seed,
+        args.steps,
+        out,
+        args.plot,
+        args.quiet,
+        via_zenoh=args.via_zenoh,
+        viz=viz,
     )
     print(
         f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
@@ -72,6 +100,30 @@ def run_simulate(args: argparse.Namespace) -> int:
         f"(std {summary['max_error_m_std']:.4f}), step {summary['step_ms_median']:.2f} ms; wrote {out}/summary.json"
     )
     return 0
+
+
+def _viz_settings(args: argparse.Namespace):
+    """The --record/--live settings, checked before any work; ``None`` when neither is asked for."""
+    from occtrack.errors import InputError
+
+    if args.record is None and not args.live:
+        for flag, given in (("--overwrite-record", args.overwrite_record), ("--realtime", args.realtime)):
+            if given:
+                raise InputError(f"{flag}: only with --record or --live")
+        return None
+    if not 0 <= args.port <= 65535:
+        raise InputError(f"--port: must be 0 to 65535, got {args.port}")
+    from occtrack.recording.available import require_viz
+
+    require_viz("--record" if args.record is not None else "--live")
+    from occtrack.recording.session import VizSettings
+    from occtrack.recording.sink import LiveSettings, check_record_path, run_record_path
+
+    if args.record is not None:
+        for k in range(args.runs):
+            check_record_path(run_record_path(args.record, args.seed + k, args.runs), args.overwrite_record)
+    live = LiveSettings(port=args.port) if args.live else None
+    return VizSettings(record=args.record, overwrite=args.overwrite_record, live=live, realtime=args.realtime)
 
 
 def simulate_runs(
@@ -84,10 +136,12 @@ def simulate_runs(
     plot: bool,
     quiet: bool = False,
     via_zenoh: str | None = None,
+    viz=None,
 ) -> dict:
     """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``.
     With ``via_zenoh`` (an endpoint), plan through the planning service there (the planner
-    transport ``zenoh`` of the entry-point group ``occtrack.planner_transports``)."""
+    transport ``zenoh`` of the entry-point group ``occtrack.planner_transports``). With ``viz``
+    (:class:`occtrack.recording.session.VizSettings`), record the runs to MCAP and/or serve them live."""
     from tqdm import tqdm
 
     from occtrack.errors import InputError, RemotePlanningError
@@ -104,18 +158,28 @@ def simulate_runs(
     steps = scenario.steps if steps is None else steps
     out.mkdir(parents=True, exist_ok=True)
     logs, per_run = [], []
-    with tqdm(total=runs * steps, desc=f"{scenario.name}/{method}", unit="step", disable=quiet, file=sys.stderr) as bar:
+    session = contextlib.nullcontext()
+    if viz is not None:
+        from occtrack.recording.session import TeamSession
+
+        session = TeamSession(scenario, viz, runs)
+    with (
+        session,
+        tqdm(total=runs * steps, desc=f"{scenario.name}/{method}", unit="step", disable=quiet, file=sys.stderr) as bar,
+    ):
         for k in range(runs):
             run_seed = seed + k
-            if via_zenoh is None:
-                planner = make_planner(method, scenario, model, planner_rng(run_seed))
-                log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
-            else:
-                try:
-                    with remote_planner(via_zenoh, method, scenario, seed=run_seed) as planner:
-                        log = simulate(scenario, planner, run_seed, steps, on_step=lambda _: bar.update())
-                except (ConnectionError, RemotePlanningError) as exc:
-                    raise InputError(f"--via-zenoh {via_zenoh}: {exc}") from None
+            observing = contextlib.nullcontext() if viz is None else session.run(run_seed)
+            with observing as observer:
+                if via_zenoh is None:
+                    planner = make_planner(method, scenario, model, planner_rng(run_seed))
+                    log = simulate(scenario, planner, run_seed, steps, lambda _: bar.update(), observer)
+                else:
+                    try:
+                        with remote_planner(via_zenoh, method, scenario, seed=run_seed) as planner:
+                            log = simulate(scenario, planner, run_seed, steps, lambda _: bar.update(), observer)
+                    except (ConnectionError, RemotePlanningError) as exc:
+                        raise InputError(f"--via-zenoh {via_zenoh}: {exc}") from None
             write_run_csv(log, out / f"run_{run_seed}.csv")
             metrics = run_metrics(log)
             per_run.append(metrics)

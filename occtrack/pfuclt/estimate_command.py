@@ -6,6 +6,7 @@ imported inside the handler so that ``occtrack --help`` stays instant.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -154,6 +155,15 @@ def register(subparsers) -> None:
         help="reuse a robot's latest observations until a newer message arrives (authors' code)",
     )
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the run for Foxglove (robots, landmarks, particles, estimates; docs/visualisation.md; needs "
+        "pip install 'occtrack[viz]'); an existing file is refused unless --overwrite-record (default: none)",
+    )
+    e.add_argument("--overwrite-record", action="store_true", help="replace an existing --record file")
     e.set_defaults(handler=run_estimate)
 
 
@@ -163,7 +173,7 @@ def run_estimate(args) -> int:
     from occtrack.pfuclt.drops import Drop, apply_drops
     from occtrack.pfuclt.methods import make_settings
     from occtrack.pfuclt.metrics import summarize
-    from occtrack.pfuclt.runner import run_method, write_estimates
+    from occtrack.pfuclt.runner import write_estimates
 
     ds = read_dataset(args.dataset)
     robot = ds.meta.robots[0] if args.robot is None else args.robot
@@ -212,17 +222,8 @@ def run_estimate(args) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     received = apply_drops(ds, drops)
-    result = run_method(
-        received,
-        args.method,
-        args.seed,
-        particles=args.particles,
-        progress=not args.no_progress,
-        filter_options=filter_options,
-        fusion=args.fusion,
-        ekf_options=ekf_options,
-        mmgo_options=mmgo_options,
-    )
+    with _recording(args, ds) as on_step:
+        result = _run(args, received, filter_options, ekf_options, mmgo_options, on_step)
     write_estimates(result, args.out)
     info = {
         "method": args.method,
@@ -247,3 +248,49 @@ def run_estimate(args) -> int:
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out}: iteration_ms_median {summary['iteration_ms_median']:.3f}")
     return 0
+
+
+def _run(args, received, filter_options, ekf_options, mmgo_options, on_step):
+    from occtrack.pfuclt.runner import run_method
+
+    return run_method(
+        received,
+        args.method,
+        args.seed,
+        particles=args.particles,
+        progress=not args.no_progress,
+        filter_options=filter_options,
+        fusion=args.fusion,
+        ekf_options=ekf_options,
+        mmgo_options=mmgo_options,
+        on_step=on_step,
+    )
+
+
+@contextlib.contextmanager
+def _recording(args, ds):
+    """The run's observer writing ``--record`` (``None`` without it); the file is finished on every path."""
+    if args.record is None:
+        if args.overwrite_record:
+            raise InputError("--overwrite-record: only with --record")
+        yield None
+        return
+    from occtrack.recording.available import require_viz
+
+    require_viz("--record")
+    from occtrack.recording import topics
+    from occtrack.recording.particles import EstimateRecorder
+    from occtrack.recording.sink import Sink, check_record_path
+
+    check_record_path(args.record, args.overwrite_record)
+    with Sink(metrics_schema=topics.ESTIMATE_METRICS_SCHEMA) as sink:
+        sink.start_recording(args.record, args.overwrite_record)
+        recorder = EstimateRecorder(ds, sink)
+
+        def on_step(index, res, seconds, estimator) -> None:
+            particles = None
+            if estimator is not None and hasattr(estimator, "object_particles"):  # the particle filters
+                particles = (estimator.robots, estimator.object_particles)
+            recorder.step(index, res.t, res.robots, res.object_position, res.updated, seconds, particles)
+
+        yield on_step

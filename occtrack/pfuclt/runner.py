@@ -19,7 +19,7 @@ from occtrack.pfuclt.dataset import Dataset
 from occtrack.pfuclt.drops import Drop, apply_drops
 from occtrack.pfuclt.filter import FilterSettings
 from occtrack.pfuclt.methods import METHODS, PF_METHODS, MethodOptions, make_settings, particle_filter, registered
-from occtrack.pfuclt.stepping import RunResult, run_stepper, start_time, step_times
+from occtrack.pfuclt.stepping import RunResult, StepObserver, replay, run_stepper, start_time, step_times
 
 __all__ = [
     "METHODS",
@@ -52,6 +52,7 @@ def run_method(
     fusion: Fusion | str = Fusion.AVERAGE,
     ekf_options: dict | None = None,
     mmgo_options: dict | None = None,
+    on_step: StepObserver | None = None,
 ) -> RunResult:
     """Run any method of :data:`METHODS` on the received dataset ``ds``; one entry per time stamp.
 
@@ -59,6 +60,8 @@ def run_method(
     :class:`~occtrack.pfuclt.baselines.ekf.EKFSettings`, ``mmgo_options`` to
     :class:`~occtrack.pfuclt.baselines.mmgo.MMGOSettings`. For ``independent`` the returned
     object position is fused with ``fusion``; ``result.info`` carries what the other fusions need.
+    ``on_step`` sees every iteration (:data:`~occtrack.pfuclt.stepping.StepObserver`; for a batch
+    method, replayed once the run is over).
     """
     entry = registered(method)
     options = MethodOptions(
@@ -70,8 +73,11 @@ def run_method(
     )
     built = entry.factory(ds, seed, options)
     if entry.batch:
-        return built(progress)
-    return run_stepper(ds, built, progress=progress, desc=entry.progress_label)
+        result = built(progress)
+        if on_step is not None:
+            replay(result, on_step)
+        return result
+    return run_stepper(ds, built, progress=progress, desc=entry.progress_label, on_step=on_step)
 
 
 def write_estimates(result: RunResult, out: Path) -> None:

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from occtrack.pfuclt.dataset import Dataset
-from occtrack.pfuclt.estimator import Estimator, StepInput
+from occtrack.pfuclt.estimator import Estimator, StepInput, StepResult
 
 
 def step_times(ds: Dataset) -> np.ndarray:
@@ -83,7 +83,19 @@ class RunResult:
     """Method-specific extras (e.g. the ``independent`` filters' per-robot estimates)."""
 
 
-def run_stepper(ds: Dataset, estimator: Estimator, *, progress: bool = False, desc: str = "estimate") -> RunResult:
+#: ``on_step(index, result, seconds, estimator)`` after each iteration (``estimator`` is ``None`` when a
+#: batch method's result is replayed); it must only read, e.g. to record the run.
+StepObserver = Callable[[int, StepResult, float, Estimator | None], None]
+
+
+def run_stepper(
+    ds: Dataset,
+    estimator: Estimator,
+    *,
+    progress: bool = False,
+    desc: str = "estimate",
+    on_step: StepObserver | None = None,
+) -> RunResult:
     """Feed every time stamp of ``ds`` to ``estimator.step`` and collect the estimates."""
     times = step_times(ds)
     T, N = len(times), len(ds.meta.robots)
@@ -100,9 +112,18 @@ def run_stepper(ds: Dataset, estimator: Estimator, *, progress: bool = False, de
             res = estimator.step(inp)
             seconds[i] = time.perf_counter() - start
             robots[i], object_position[i], updated[i] = res.robots, res.object_position, res.updated
+            if on_step is not None:
+                on_step(i, res, seconds[i], estimator)
             if bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
     return RunResult(tuple(ds.meta.robots), times, robots, object_position, updated, seconds)
+
+
+def replay(result: RunResult, on_step: StepObserver) -> None:
+    """Call ``on_step`` for every iteration of a finished run (batch methods), without an estimator."""
+    for i, t in enumerate(result.t):
+        res = StepResult(float(t), result.robots[i], result.object_position[i], bool(result.updated[i]))
+        on_step(i, res, float(result.seconds[i]), None)

@@ -26,6 +26,7 @@ import numpy as np
 from occtrack.belief import initial_covariance, predict, update
 from occtrack.models import TeamModel
 from occtrack.scenario import Scenario
+from occtrack.sim.planner import Plan
 from occtrack.sim.trajectories import target_states
 from occtrack.tracking import Workspace, bound_to_workspace
 from occtrack.visibility import true_visibility
@@ -51,6 +52,7 @@ class RunLog:
     measurement_labels: tuple[str, ...] = ()  # columns of ``visible``, e.g. "q1->target"
     lost_std: float = 0.15  # m, the scenario's loss criterion (occtrack.tracking)
     found_std: float = 0.1  # m
+    quads_cov: np.ndarray | None = None  # (K+1, n, 3, 3), each quadrotor's position covariance block, m^2
 
     @property
     def steps(self) -> int:
@@ -87,8 +89,14 @@ def simulate(
     seed: int,
     steps: int | None = None,
     on_step: Callable[[int], None] | None = None,
+    observer: Callable[[RunLog, int, Plan | None], None] | None = None,
 ) -> RunLog:
-    """Run ``steps`` (default ``scenario.steps``) closed-loop steps with ``planner``."""
+    """Run ``steps`` (default ``scenario.steps``) closed-loop steps with ``planner``.
+
+    ``on_step(k)`` is called after step ``k``. ``observer(log, k, plan)`` sees the log filled up
+    to state ``k`` (and the control applied from ``k``) with the plan made at ``k``, then once
+    more with ``k = steps`` and ``plan = None``; it must only read (recordings, live views), so
+    results are the same with or without it."""
     steps = scenario.steps if steps is None else steps
     model = TeamModel.from_scenario(scenario)
     layout = model.layout
@@ -112,6 +120,7 @@ def simulate(
         target_pos_cov=np.zeros((steps + 1, 2, 2)),
         quads_true=np.zeros((steps + 1, n, 3)),
         quads_est=np.zeros((steps + 1, n, 3)),
+        quads_cov=np.zeros((steps + 1, n, 3, 3)),
         controls=np.zeros((steps, n, 3)),
         solve_ms=np.zeros(steps),
         visible=np.zeros((steps, len(model.measurements)), dtype=bool),
@@ -132,6 +141,8 @@ def simulate(
         log.controls[k] = u.reshape(n, 3)
         log.statuses.append(plan.stats.status)
         log.iterations[k] = plan.stats.iterations
+        if observer is not None:
+            observer(log, k, plan)
 
         truth[layout.quads] += u * model.dt + rng["motion"].normal(0.0, motion_std, 3 * n)
         truth[layout.target] = target[k + 1]
@@ -147,6 +158,8 @@ def simulate(
         _record(log, k + 1, model, truth, mean, cov)
         if on_step is not None:
             on_step(k)
+    if observer is not None:
+        observer(log, steps, None)
     return log
 
 
@@ -157,6 +170,10 @@ def _record(log: RunLog, k: int, model: TeamModel, truth: np.ndarray, mean: np.n
     log.target_est[k] = mean[layout.target]
     p = layout.target_position
     log.target_pos_cov[k] = cov[p, p]
+    if log.quads_cov is not None:
+        for i in range(layout.n_quads):
+            block = layout.quad(i)
+            log.quads_cov[k, i] = cov[block, block]
 
 
 __all__ = ["RunLog", "planner_rng", "simulate"]
