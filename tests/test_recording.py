@@ -151,7 +151,8 @@ def test_metrics_carry_the_solver_statistics(recorded):
 
 def test_several_runs_one_file_each_and_no_silent_overwrite(tmp_path, capsys):
     path = tmp_path / "walk.mcap"
-    base = ["simulate", "figure8", "--method", "hover", "--steps", "3", "--quiet", "--out", str(tmp_path / "o")]
+    out = ["--out", str(tmp_path / "o"), "--overwrite"]
+    base = ["simulate", "figure8", "--method", "hover", "--steps", "3", "--quiet", *out]
     assert main([*base, "--runs", "2", "--seed", "4", "--record", str(path)]) == 0
     assert sorted(p.name for p in tmp_path.glob("*.mcap")) == ["walk_4.mcap", "walk_5.mcap"]
     assert read_recording(tmp_path / "walk_5.mcap").counts["/scene"] == 4
