@@ -205,7 +205,7 @@ class PlannerSettings:
     )
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
     visibility_margin_time: float = setting(
-        0.3,
+        0.25,
         unit="s",
         doc="the target counts as visible (Eq. 7) only as far inside a view as it moves in this time at its "
         "estimated speed; 0: the paper's availability",

@@ -58,7 +58,7 @@ class LevelSettings:
     discount: float = 0.8
     switch_delay: int = 3  # steps
     altitude_gain: float = 2.0  # 1/s
-    max_evaluations: int = 60  # COBYLA cost evaluations per topology and step
+    max_evaluations: int = 40  # COBYLA cost evaluations per topology and step
     initial: str = "string"  # or "flat"
 
 

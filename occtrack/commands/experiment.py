@@ -76,8 +76,35 @@ def _register_robustness(names) -> None:
         default="ours,no-occlusion,random,lattice,level-based,chain,hover",
         help="comma-separated planners (default ours,no-occlusion,random,lattice,level-based,chain,hover)",
     )
+    sub.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a scenario key in every scenario, TOML value, e.g. planner.visibility_margin_time=0.3 "
+        "(repeatable; default none)",
+    )
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run_robustness_experiment)
+
+
+def parse_overrides(items: list[str]) -> tuple[tuple[str, object], ...]:
+    """``KEY=VALUE`` pairs of ``--set`` with TOML values (``0.3``, ``true``, ``[1, 2]``, ``"x"``)."""
+    import tomllib
+
+    from occtrack.errors import InputError
+
+    pairs = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. planner.horizon=5")
+        try:
+            parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise InputError(f"--set {item!r}: {value.strip()!r} is not a TOML value") from None
+        pairs.append((key.strip(), parsed))
+    return tuple(pairs)
 
 
 def run_robustness_experiment(args: argparse.Namespace) -> int:
@@ -94,9 +121,14 @@ def run_robustness_experiment(args: argparse.Namespace) -> int:
         raise InputError("--methods and --trajectories: give at least one name")
     for method in methods:
         check_planner_name(method, "--methods")
+    overrides = parse_overrides(args.set)
+    from occtrack.experiments.robustness import with_overrides
+
     for trajectory in trajectories:
-        load_scenario(trajectory)
-    options = RobustnessOptions(args.runs, args.seed, args.steps, args.workers, args.quiet, trajectories, methods)
+        with_overrides(load_scenario(trajectory), overrides)  # refuse a bad key before any work
+    options = RobustnessOptions(
+        args.runs, args.seed, args.steps, args.workers, args.quiet, trajectories, methods, overrides
+    )
     payload = run_robustness(args.out, options)
     print((args.out / "robustness.md").read_text())
     print(f"wrote {args.out}/robustness.json, robustness.md and {len(payload['figures'])} figures")

@@ -46,9 +46,27 @@ class RobustnessOptions:
     quiet: bool = False
     trajectories: tuple[str, ...] = ROBUSTNESS_TRAJECTORIES
     methods: tuple[str, ...] = ROBUSTNESS_METHODS
+    #: Scenario keys set in every scenario: ``(("planner.visibility_margin_time", 0.3), ...)``.
+    overrides: tuple[tuple[str, object], ...] = ()
 
 
-def run_one(task: tuple[str, str, int, int | None]) -> dict:
+def with_overrides(scenario, overrides):
+    """``scenario`` with the dotted keys of ``overrides`` set (validated like a scenario file)."""
+    from occtrack.scenario import scenario_from_mapping, scenario_to_mapping
+
+    if not overrides:
+        return scenario
+    mapping = scenario_to_mapping(scenario)
+    for key, value in overrides:
+        table, _, name = key.rpartition(".")
+        target = mapping
+        for part in table.split(".") if table else []:
+            target = target.setdefault(part, {})
+        target[name] = value
+    return scenario_from_mapping(mapping)
+
+
+def run_one(task: tuple) -> dict:
     """Simulate one (trajectory, method, seed) and return its metrics (no per-step arrays)."""
     from occtrack.metrics import run_metrics
     from occtrack.models import TeamModel
@@ -56,8 +74,8 @@ def run_one(task: tuple[str, str, int, int | None]) -> dict:
     from occtrack.sim.planner_registry import make_planner
     from occtrack.sim.run import planner_rng, simulate
 
-    trajectory, method, seed, steps = task
-    scenario = load_scenario(trajectory)
+    trajectory, method, seed, steps, overrides = task
+    scenario = with_overrides(load_scenario(trajectory), overrides)
     planner = make_planner(method, scenario, TeamModel.from_scenario(scenario), planner_rng(seed))
     log = simulate(scenario, planner, seed, steps)
     metrics = run_metrics(log)
@@ -95,7 +113,7 @@ def run_robustness(out: Path, options: RobustnessOptions) -> dict:
     from tqdm import tqdm
 
     tasks = [
-        (trajectory, method, options.seed + k, options.steps)
+        (trajectory, method, options.seed + k, options.steps, options.overrides)
         for trajectory in options.trajectories
         for method in options.methods
         for k in range(options.runs)
@@ -125,6 +143,7 @@ def run_robustness(out: Path, options: RobustnessOptions) -> dict:
         "runs": options.runs,
         "seeds": [options.seed, options.seed + options.runs - 1],
         "truth_lost_m": TRUTH_LOST_M,
+        "overrides": dict(options.overrides),
         "cells": cells,
         "figures": figures,
     }
