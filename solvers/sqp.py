@@ -65,11 +65,26 @@ class SQPResult:
     hessian: np.ndarray
 
 
+#: Above this estimate of the quasi-Newton matrix's condition number the QP is solved scaled
+#: (see :meth:`BoxQP.solve`).
+MAX_CONDITION = 1e10
+
+
+def _badly_conditioned(B: np.ndarray) -> bool:
+    """Whether ``B``'s condition number exceeds :data:`MAX_CONDITION`, estimated from the squared
+    ratio of its Cholesky factor's extreme pivots (a failed factorisation counts as bad)."""
+    try:
+        pivots = np.abs(np.diag(np.linalg.cholesky(B)))
+    except np.linalg.LinAlgError:
+        return True
+    return float(pivots.max() / max(float(pivots.min()), 1e-300)) ** 2 > MAX_CONDITION
+
+
 class BoxQP:
     """OSQP for ``min g^T d + 1/2 d^T B d`` over a box, set up once for dense ``B``."""
 
     def __init__(self, size: int, tolerance: float, max_iter: int = 400) -> None:
-        self.size = size
+        self.size, self.tolerance = size, tolerance
         self._upper = np.triu_indices(size)
         pattern = sparse.triu(np.ones((size, size)), format="csc")
         self._order = self._csc_order(pattern)
@@ -95,12 +110,21 @@ class BoxQP:
 
     def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
         rows, cols = self._order
-        # A ridge of 1e-10 of the largest curvature keeps OSQP's KKT matrix quasidefinite when
-        # the quasi-Newton matrix spans 14 orders of magnitude (a lost target's trace weighted
-        # by alpha = 1e6); OSQP otherwise refuses the update and solves with the old matrix.
-        B = B + (1e-10 * max(float(np.max(np.abs(np.diag(B)))), 1e-12)) * np.eye(self.size)
-        self.solver.update(Px=B[rows, cols], q=g, l=lower, u=upper)
+        if _badly_conditioned(B):
+            # OSQP factors [[P + sigma I, A^T], [A, -I / rho]]; a quasi-Newton matrix spanning 14
+            # orders of magnitude (a lost target's trace weighted by alpha = 1e6) makes that
+            # factor fail ("not quasidefinite") and OSQP would keep the old matrix. Then solve
+            # the same QP scaled to unit largest curvature, with a 1e-10 ridge and the dual
+            # tolerance scaled alike.
+            scale = float(np.max(np.abs(np.diag(B))))
+            P, q = B / scale + 1e-10 * np.eye(self.size), g / scale
+            self.solver.update_settings(eps_abs=self.tolerance / scale)
+        else:
+            P, q, scale = B, g, 1.0
+        self.solver.update(Px=P[rows, cols], q=q, l=lower, u=upper)
         result = self.solver.solve(raise_error=False)
+        if scale != 1.0:
+            self.solver.update_settings(eps_abs=self.tolerance)
         # An inexact step (OSQP's iteration limit) is still feasible once clipped to the box, and
         # the trust-region ratio test judges it like any other; only a non-finite one fails.
         ok = result.x is not None and bool(np.all(np.isfinite(result.x)))
