@@ -58,11 +58,21 @@ def join_negative_values(argv: list[str], options=NEGATIVE_VALUE_OPTIONS) -> lis
     return out
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("occtrack")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="occtrack",
         description="Occlusion-aware multi-robot tracking: MPC planning, PF-UCLT estimation, Zenoh services.",
     )
+    parser.add_argument("--version", action="version", version=f"occtrack {_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMAND_MODULES:
         module.register(subparsers)

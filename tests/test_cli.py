@@ -231,3 +231,31 @@ def test_head_of_scenario_keys_is_clean():
     )
     assert len(result.stdout.splitlines()) == 3
     assert "Traceback" not in result.stderr
+
+
+def _parsers(parser, path=()):
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, child in action.choices.items():
+                yield from _parsers(child, (*path, name))
+
+
+def test_every_command_renders_its_help():
+    """A stray ``%`` in a help text breaks ``--help`` (argparse formats help strings with %)."""
+    from occtrack.cli import build_parser
+
+    names = []
+    for path, parser in _parsers(build_parser()):
+        assert parser.format_help(), path
+        names.append(" ".join(path))
+    assert "experiment robustness" in names and "serve planner" in names
+
+
+def test_version(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"occtrack {version('occtrack')}"

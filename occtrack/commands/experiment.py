@@ -15,7 +15,7 @@ from occtrack.commands.groups import seed
 
 PLANNER_EXPERIMENTS = {
     "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk, random_walk_persistent} x {ours, no-occlusion, "
-    "random, lattice, level-based, hover}, 95 % intervals and paired differences",
+    "random, lattice, level-based, hover}, 95 %% intervals and paired differences",
     "fig4": "Fig. 4: planning horizons 2, 5, 10 (figure eight)",
     "fig6": "Fig. 6: 1, 3 and 5 quadrotors (figure eight)",
     "fig7": "Fig. 7: with and without occlusion reasoning on the three trajectories",
@@ -27,7 +27,7 @@ def register(subparsers) -> None:
 
     names = experiment_names(subparsers)
     for name, description in PLANNER_EXPERIMENTS.items():
-        sub = names.add_parser(name, help=description, description=description)
+        sub = names.add_parser(name, help=description, description=description.replace("%%", "%"))
         sub.add_argument(
             "--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)"
         )
