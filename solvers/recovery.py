@@ -127,7 +127,9 @@ class TargetSearch:
     def __init__(self, model: TeamModel, settings: SearchSettings) -> None:
         self.model, self.settings = model, settings
         n = model.layout.n_quads
-        self.altitudes = settings.altitude - settings.altitude_step * np.arange(n)
+        # Large teams share half the search altitude at most, so that nobody flies low.
+        step = min(settings.altitude_step, 0.5 * settings.altitude / max(n - 1, 1))
+        self.altitudes = settings.altitude - step * np.arange(n)
         view = model.view
         # Half-width of the smallest footprint of the line (the lowest quadrotor's), m.
         self.half_width = max(float(self.altitudes.min()) * min(view.tan_half_x, view.tan_half_y), 1e-3)
