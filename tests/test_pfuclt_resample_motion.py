@@ -56,6 +56,52 @@ def test_decompose_compose_round_trip():
     np.testing.assert_allclose(compose(*decompose(d)), d, atol=1e-12)
 
 
+def test_backward_steps_round_trip_with_a_negative_translation():
+    rng = np.random.default_rng(7)
+    d = np.column_stack([rng.uniform(-0.2, -0.01, 100), rng.uniform(-0.1, 0.1, 100), rng.uniform(-1, 1, 100)])
+    rot1, trans, rot2 = decompose(d)
+    assert np.all(trans < 0) and np.all(np.abs(rot1) <= np.pi / 2)
+    np.testing.assert_allclose(compose(rot1, trans, rot2), d, atol=1e-12)
+    # A step straight back is a negative translation, not a half turn and a half turn back.
+    r1, tr, r2 = decompose(np.array([[-0.01, 0.0, 0.002]]))
+    assert r1[0] == 0.0 and tr[0] == pytest.approx(-0.01) and r2[0] == pytest.approx(0.002)
+
+
+@pytest.mark.parametrize("model", ["variance", "linear-std"])
+def test_backward_step_has_the_noise_of_its_mirror_image(model):
+    """Table 5.6's noise depends on the step's length and turns, not on its direction of travel."""
+    a = np.array([0.015**2, 0.1**2, 0.5**2, 0.001**2]) if model == "variance" else np.array([0.015, 0.1, 0.5, 0.001])
+    forward, backward = decompose(np.array([[0.012, 0.001, 0.003]])), decompose(np.array([[-0.012, -0.001, 0.003]]))
+    np.testing.assert_allclose(odometry_std(*backward, a, model), odometry_std(*forward, a, model), rtol=1e-12)
+
+
+def test_particle_spread_matches_the_real_drift_when_noise_exceeds_the_step():
+    """Steps of 5 mm (turning 0.02 rad) with 10 mm translation noise: a third of the rows step back.
+
+    Reference: the spread of dead reckoning over 300 independent noisy odometry records of the
+    same true path (the real drift). The filter's sub-particles, predicted with the same alphas
+    over one record, must spread about as much in heading. With atan2 of a backward step (rot1
+    near pi, the earlier decomposition) they spread about 1.5 rad instead of 0.06. The position
+    spread may be larger than the real one, by up to sqrt(1 + (10/5)^2) = 2.2: the noise is
+    evaluated at the measured step length, whose mean square is the true one plus the noise's.
+    """
+    rng = np.random.default_rng(11)
+    alphas = np.array([[0.1**2, 0.001**2, 2.0**2, 0.001**2]])  # trans std = 2 x 5 mm = 10 mm
+    steps, true = 400, np.array([[0.005, 0.0, 0.02]])
+    records = noisy_increment(np.repeat(true, steps, axis=0), alphas, "variance", rng, size=(300,))
+    odometry = compose(records[..., 0], records[..., 1], records[..., 2])  # (300, steps, 3)
+    assert 0.25 < np.mean(odometry[..., 0] < 0) < 0.45
+    real = np.zeros((1, 300, 3))  # the 300 records as 300 "robots" of one noiseless particle
+    particles = np.zeros((2000, 1, 3))
+    for k in range(steps):
+        real = sample_odometry(real, odometry[:, k], np.zeros((300, 4)), "variance", rng)
+        particles = sample_odometry(particles, odometry[0, k][None], alphas, "variance", rng)
+    ratio_heading = particles[:, 0, 2].std() / real[0, :, 2].std()
+    ratio_position = np.sqrt(particles[:, 0, :2].var(axis=0).sum() / real[0, :, :2].var(axis=0).sum())
+    assert 0.6 < ratio_heading < 1.6, ratio_heading
+    assert 0.6 < ratio_position < 2.5, ratio_position
+
+
 def test_in_place_rotation_is_all_rot2():
     rot1, trans, rot2 = decompose(np.array([[1e-5, -2e-5, 0.05]]))
     assert rot1[0] == 0.0 and rot2[0] == pytest.approx(0.05)

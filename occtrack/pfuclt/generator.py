@@ -263,10 +263,9 @@ def generate(settings: GeneratorSettings, rng: np.random.Generator) -> Dataset:
         t = k * dt
         inc = team.step()
         true_object.step(dt)
-        # Odometry reports the true increment with Table 5.6 noise; a negative noisy
-        # translation is folded to positive so in-place turns stay in-place turns.
+        # Odometry reports the true increment with Table 5.6 noise. A negative noisy translation
+        # is reported as it is, a small step backwards (motion.decompose reads it as one).
         rtr = noisy_increment(inc, alphas, OdometryModel.VARIANCE, rng)
-        rtr[:, 1] = np.abs(rtr[:, 1])
         odo.append(np.column_stack([np.full(s.robots, t), robot_ids, compose(rtr[:, 0], rtr[:, 1], rtr[:, 2])]))
         tr_r.append(np.column_stack([np.full(s.robots, t), robot_ids, team.poses]))
         tr_o.append(np.concatenate([[t], true_object.pos])[None])

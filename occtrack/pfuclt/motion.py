@@ -3,7 +3,9 @@
 Odometry arrives as a body-frame pose increment (dx, dy, dtheta) since the previous odometry
 row. It is decomposed as in Probabilistic Robotics (Thrun et al. 2005, Table 5.6):
 ``rot1 = atan2(dy, dx)``, ``trans = |(dx, dy)|``, ``rot2 = dtheta - rot1``, and each robot
-sub-particle draws its own noisy (rot1, trans, rot2).
+sub-particle draws its own noisy (rot1, trans, rot2). A step backwards (dx < 0) is a
+translation of negative sign, not a half turn: ``rot1 = atan2(-dy, -dx)``, ``trans = -|(dx, dy)|``
+(see :func:`decompose`).
 
 Two noise models are offered (:class:`~occtrack.pfuclt.choices.OdometryModel`):
 
@@ -39,15 +41,23 @@ MIN_TRANS = 1e-3
 def decompose(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split body-frame increments (..., 3) into (rot1, trans, rot2) of Table 5.6.
 
+    ``trans`` carries the sign of the step: a step with dx < 0 (backwards) has
+    ``rot1 = atan2(-dy, -dx)`` in (-pi/2, pi/2] and ``trans = -|(dx, dy)|``. Taking atan2 of a
+    backward step instead gives rot1 near +-pi and rot2 near -+pi: the same pose change, but
+    Table 5.6's rot1- and rot2-proportional noise then spreads the heading by tens of mrad per
+    step (a real odometry row of 12 mm with 6 mm noise is backwards 2 % of the time).
+
     For a rotation in place, atan2 of a noise-sized (dx, dy) is an arbitrary angle and would
     put a large spurious rot1 (and rot1-proportional noise) on every sub-particle, so below
     :data:`MIN_TRANS` the rotation is all in rot2 (as ROS amcl does).
     """
     d = np.asarray(d, dtype=float)
-    trans = np.hypot(d[..., 0], d[..., 1])
-    rot1 = np.where(trans >= MIN_TRANS, np.arctan2(d[..., 1], d[..., 0]), 0.0)
+    backward = d[..., 0] < 0.0
+    sign = np.where(backward, -1.0, 1.0)
+    length = np.hypot(d[..., 0], d[..., 1])
+    rot1 = np.where(length >= MIN_TRANS, np.arctan2(sign * d[..., 1], sign * d[..., 0]), 0.0)
     rot2 = wrap_angle(d[..., 2] - rot1)
-    return rot1, trans, rot2
+    return rot1, sign * length, rot2
 
 
 def compose(rot1: np.ndarray, trans: np.ndarray, rot2: np.ndarray) -> np.ndarray:
@@ -70,7 +80,11 @@ def team_alphas(meta, robot_ids, model: OdometryModel, alphas=None) -> np.ndarra
 
 
 def odometry_std(rot1, trans, rot2, alphas: np.ndarray, model: OdometryModel = OdometryModel.VARIANCE):
-    """Noise standard deviations of (rot1, trans, rot2); ``alphas`` (..., 4) broadcasts."""
+    """Noise standard deviations of (rot1, trans, rot2); ``alphas`` (..., 4) broadcasts.
+
+    They depend on the length of the step, not its sign (``trans`` < 0 is a step backwards).
+    """
+    trans = np.abs(trans)
     a = np.asarray(alphas, dtype=float)
     a1, a2, a3, a4 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     if model == OdometryModel.VARIANCE:
