@@ -145,9 +145,10 @@ def _help(*command: str) -> str:
             [
                 "the default), naive",
                 "Levenberg-Marquardt iterations (default 50)",
-                "random-acceleration (paper V; the default)",
+                "constant-velocity (the default: velocity in each object sub-particle",
                 "gaussian (the default",
-                "m/s^2 (default: meta.json's target_accel_std)",
+                "(default: meta.json's target_accel_std)",
+                "0 gives Algorithm 1's Gaussian likelihoods (default 0.05)",
             ],
         ),
         (

@@ -99,7 +99,7 @@ def test_ekf_end_to_end(dataset, tmp_path):
         == 0
     )
     summary = _check_outputs(out)
-    assert summary["method"] == "ekf" and summary["settings"]["object_model"] == "random-acceleration"
+    assert summary["method"] == "ekf" and summary["settings"]["object_model"] == "constant-velocity"
 
 
 def test_mmgo_end_to_end(dataset, tmp_path):

@@ -124,6 +124,11 @@ def test_estimate_writes_outputs(dataset, tmp_path, method, capsys):
     assert summary["method"] == method and summary["robot"] == 1
     assert [d["kind"] for d in summary["drops"]] == ["comm", "vision"]
     assert summary["drops"][1]["t1"] is None
+    diagnostics = summary["diagnostics"]
+    assert 1.0 <= diagnostics["effective_sample_size_min"] <= diagnostics["effective_sample_size_median"] <= 100
+    assert set(diagnostics["robot_resets"]) == {"1", "2", "3"}
+    assert set(diagnostics["outlier_fraction"]) == {"object", "landmark"}
+    assert diagnostics["landmark_nis_mean"] > 0 and diagnostics["object_observations"] > 0
 
 
 def test_summary_errors_are_recomputable(dataset, tmp_path):

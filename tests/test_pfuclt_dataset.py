@@ -198,3 +198,28 @@ def test_meta_missing_key(folder):
     del meta["target_accel_std"]
     (folder / "meta.json").write_text(json.dumps(meta))
     _expect(folder, "meta.json", 1, 1, "(key 'target_accel_std'): required key is missing")
+
+
+def test_optional_vertical_acceleration(folder):
+    """``target_vertical_accel_std`` is optional: absent it is None (the filters use 20 m/s^2),
+    present it is read, round-trips, and a bad value names its key."""
+    assert read_dataset(folder).meta.object_vertical_accel_std is None
+    meta = json.loads((folder / "meta.json").read_text())
+    meta["target_vertical_accel_std"] = 9.81
+    (folder / "meta.json").write_text(json.dumps(meta, indent=2))
+    ds = read_dataset(folder)
+    assert ds.meta.object_vertical_accel_std == 9.81 and "target_vertical_accel_std" not in ds.meta.extra
+    again = write_dataset(ds, folder.parent / "again")
+    assert json.loads((again / "meta.json").read_text())["target_vertical_accel_std"] == 9.81
+    meta["target_vertical_accel_std"] = -1
+    text = json.dumps(meta, indent=2)
+    (folder / "meta.json").write_text(text)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if '"target_vertical_accel_std"' in row)
+    _expect(folder, "meta.json", line, 3, "key 'target_vertical_accel_std'")
+
+
+def test_generator_writes_the_true_acceleration(small):
+    """meta.json states what was simulated (2 m/s^2), not a value tuned for a filter."""
+    assert small.meta.object_accel_std == 2.0 == small.meta.extra["generator"]["target_accel_std"]
+    tuned = generate(GeneratorSettings(robots=1, duration=1.0, filter_accel_std=60.0), np.random.default_rng(1))
+    assert tuned.meta.object_accel_std == 60.0  # the deprecated override, only when asked for

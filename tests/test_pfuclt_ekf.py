@@ -71,7 +71,7 @@ def test_observation_jacobian_matches_finite_differences():
 
 
 def test_update_equals_information_form():
-    ekf = JointEKF(_meta(), LANDMARKS, EKFSettings())
+    ekf = JointEKF(_meta(), LANDMARKS, EKFSettings(object_model="random-acceleration"))
     rng = np.random.default_rng(1)
     A = rng.normal(size=(9, 9))
     ekf.P = 0.01 * (A @ A.T) + 0.01 * np.eye(9)  # correlated prior
@@ -109,7 +109,7 @@ def test_update_equals_information_form():
 def test_prediction_matches_monte_carlo():
     """Small odometry noise: the linearised covariance equals the sampled one within MC error."""
     meta = _meta(n=1, alphas=(1e-3, 1e-3, 4e-3, 1e-4))
-    ekf = JointEKF(meta, {}, EKFSettings())
+    ekf = JointEKF(meta, {}, EKFSettings(object_model="random-acceleration"))
     ekf.P[:3, :3] = np.diag([1e-4, 1e-4, 1e-4])
     x0 = ekf.x[:3].copy()
     d = np.array([0.05, 0.01, 0.1])
@@ -128,7 +128,7 @@ def test_prediction_matches_monte_carlo():
 
 def test_known_pose_static_object_closed_form():
     meta = _meta(n=1, pose_std=(1e-6, 1e-6, 1e-6), object_std=(0.5, 0.5, 0.5), accel=0.0)
-    ekf = JointEKF(meta, {}, EKFSettings(object_lost_after=1e9))
+    ekf = JointEKF(meta, {}, EKFSettings(object_lost_after=1e9, object_model="random-acceleration"))
     x, y, th = meta.initial_poses[1]
     c, s = np.cos(th), np.sin(th)
     rng = np.random.default_rng(3)
@@ -150,3 +150,5 @@ def test_known_pose_static_object_closed_form():
 def test_unknown_ekf_object_model():
     with pytest.raises(ValueError, match="object model"):
         EKFSettings(object_model="jerk")
+    with pytest.raises(ValueError, match="EKF object model 'regressed-velocity'"):
+        EKFSettings(object_model="regressed-velocity")  # a PF-only model

@@ -68,7 +68,8 @@ def test_teammate_without_odometry_is_not_moved():
 
 def test_nobody_sees_the_object_no_swap(monkeypatch):
     monkeypatch.setattr(flt, "resample", lambda w, rng, method: np.arange(len(w)))
-    pf = flt.PFUCLT(_meta(), {0: (3.0, 3.0)}, flt.FilterSettings(particles=50), np.random.default_rng(2))
+    settings = flt.FilterSettings(particles=50, object_model="random-acceleration")
+    pf = flt.PFUCLT(_meta(), {0: (3.0, 3.0)}, settings, np.random.default_rng(2))
     before = pf.object_particles.copy()
     res = pf.step(
         flt.StepInput(
@@ -91,11 +92,15 @@ def _seen(t, z=(0.0, 2.5, 0.3)):
 
 @pytest.mark.parametrize("recovery", ["gaussian", "box"])
 def test_object_recovers_when_seen_again(recovery):
-    """After 2 s unseen, an observation far from the object sub-particles pulls them back."""
+    """After 2 s unseen, an observation far from the object sub-particles pulls them back.
+
+    The box (+-1 m, the authors' code) puts only a few of its 100 sub-particles within the
+    observation's 0.1 m noise, so its first estimate is coarser than the Gaussian redraw's.
+    """
     settings = flt.FilterSettings(particles=200, recovery=recovery)
     pf = flt.PFUCLT(_meta(), {}, settings, np.random.default_rng(3))
     res = pf.step(_seen(2.0))  # robot 1 at (1, 0, 0) sees the object at (1, 2.5, 0.3)
-    assert np.linalg.norm(res.object_position - [1.0, 2.5, 0.3]) < 0.3
+    assert np.linalg.norm(res.object_position - [1.0, 2.5, 0.3]) < (0.3 if recovery == "gaussian" else 0.4)
     no_recovery = flt.PFUCLT(
         _meta(), {}, dataclasses.replace(settings, recovery_fraction=0.0), np.random.default_rng(3)
     )

@@ -71,7 +71,7 @@ def test_the_estimators_follow_the_protocol(small):
 
 def test_choices_keep_their_user_facing_strings():
     assert choices.values(choices.OdometryModel) == ("variance", "linear-std")
-    assert choices.values(choices.ObjectModel) == ("random-acceleration", "constant-velocity")
+    assert choices.values(choices.ObjectModel) == ("constant-velocity", "random-acceleration", "regressed-velocity")
     assert choices.values(choices.Resampling) == ("low-variance", "multinomial", "keep-best-half")
     assert choices.values(choices.ObjectLikelihood) == ("product", "sum")
     assert choices.values(choices.ObjectRecovery) == ("gaussian", "box")

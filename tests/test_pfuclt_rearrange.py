@@ -8,6 +8,7 @@ import pytest
 
 from occtrack.pfuclt.likelihood import landmark_loglik, object_loglik_matrix, object_loglik_pairs
 from occtrack.pfuclt.rearrange import greedy_swap, sort_descending
+from occtrack.pfuclt.robust import OutlierModel
 
 
 def _cloud(rng, M, N, spread=0.3):
@@ -75,7 +76,8 @@ def test_filter_step_creates_and_destroys_no_sub_particle(monkeypatch):
         initial_object_std=(0.5, 0.5, 0.2),
         object_accel_std=0.0,
     )
-    pf = flt.PFUCLT(meta, {7: (2.0, 0.0), 8: (0.0, 3.0)}, flt.FilterSettings(particles=80), np.random.default_rng(4))
+    settings = flt.FilterSettings(particles=80, object_model="random-acceleration")
+    pf = flt.PFUCLT(meta, {7: (2.0, 0.0), 8: (0.0, 3.0)}, settings, np.random.default_rng(4))
     before_r, before_o = pf.robots.copy(), pf.object_particles.copy()
     inp = flt.StepInput(
         t=0.1,
@@ -99,6 +101,7 @@ def test_filter_step_creates_and_destroys_no_sub_particle(monkeypatch):
         np.array([[2.0, 0.0], [0.0, 3.0], [2.0, 0.0]]),
         inp.landmark_z,
         inp.landmark_cov,
+        cut=OutlierModel().landmark_cut(inp.landmark_cov),  # the filter's default outlier mixture
     )
     assert np.all(np.diff(lw[:, 0]) <= 1e-12) and np.all(np.diff(lw[:, 1]) <= 1e-12)
 

@@ -68,7 +68,17 @@ def test_reset_poses_explain_the_observations():
     np.testing.assert_allclose(one[:, :2], np.tile(truth[:2], (100, 1)), atol=0.05)  # ... landmark placed
 
 
-def test_lost_robots_threshold():
-    logw = np.array([[-1.0, -30.0, 0.0], [-2.0, -40.0, 0.0]])  # robot 1's best: Mahalanobis^2 60 over 2 obs
-    assert relocalise.lost_robots(logw, np.array([0, 1, 1]), 13.8).tolist() == [1]
-    assert relocalise.lost_robots(logw, np.array([0, 1, 1]), 31.0).tolist() == []
+def test_suspects_and_the_reset_test():
+    """A robot is suspect when half or more of its observations are far from its best
+    sub-particle; it is reset only when poses drawn from its observations beat that sub-particle
+    by the margin."""
+    # Two sub-particles, three robots; observations 0 (robot 0), 1-2 (robot 1), 3-5 (robot 2).
+    d2 = np.array([[2.0, 20.0, 4.0, 1.0, 2.0, 900.0], [3.0, 50.0, 60.0, 30.0, 40.0, 50.0]])
+    observer = np.array([0, 1, 1, 2, 2, 2])
+    logw = np.column_stack([-0.5 * d2[:, :1].sum(1), -0.5 * d2[:, 1:3].sum(1), [-3.0, -60.0]])  # row 0 best
+    assert relocalise.suspect_robots(d2, logw, observer, 13.8).tolist() == [1]  # robot 2: one of three far
+    assert relocalise.suspect_robots(d2, logw, observer, 21.0).tolist() == []
+    assert relocalise.suspect_robots(d2, logw, observer, 1.5).tolist() == [0, 1, 2]
+    assert relocalise.better_poses(np.array([-5.0, -0.5]), -3.0, 2.0)
+    assert not relocalise.better_poses(np.array([-5.0, -1.5]), -3.0, 2.0)
+    assert not relocalise.better_poses(np.zeros(0), -3.0, 2.0)

@@ -88,9 +88,9 @@ def test_reuse_messages(reuse):
     else:  # robot 2 is only resampled, with neutral weights
         assert later > 0.7 * spread
     if reuse:  # a message that arrives with nothing seen (odometry only) replaces the buffered one
-        assert pf._reuse_messages(_lm(0, (3.0, 0.0), 0.63)).landmark_observer.tolist() == [0, 1]
+        assert pf._messages.fill(_lm(0, (3.0, 0.0), 0.63)).landmark_observer.tolist() == [0, 1]
         pf.step(flt.StepInput(t=0.6, odometry=[(1, np.zeros(3))]))
-        assert pf._reuse_messages(_lm(0, (3.0, 0.0), 0.66)).landmark_observer.tolist() == [0]
+        assert pf._messages.fill(_lm(0, (3.0, 0.0), 0.66)).landmark_observer.tolist() == [0]
 
 
 def test_variant_settings_are_checked():

@@ -24,12 +24,16 @@ class OdometryModel(StrEnum):
 
 
 class ObjectModel(StrEnum):
-    """``sample_object_motion_model`` (Algorithm 1 line 9); also the EKF's object state."""
+    """``sample_object_motion_model`` (Algorithm 1 line 9); the EKF takes the first two."""
 
-    RANDOM_ACCELERATION = "random-acceleration"
-    """Zero-mean Gaussian acceleration, no velocity (paper Section V, simulation)."""
     CONSTANT_VELOCITY = "constant-velocity"
-    """Regressed velocity plus Gaussian acceleration (paper Section VI, real robots)."""
+    """Constant velocity with white acceleration, the velocity in each object sub-particle
+    (paper Section VI's model; the default; :mod:`occtrack.pfuclt.object_motion`)."""
+    RANDOM_ACCELERATION = "random-acceleration"
+    """Zero-mean Gaussian acceleration on the position, no velocity (paper Section V, simulation)."""
+    REGRESSED_VELOCITY = "regressed-velocity"
+    """One velocity for all sub-particles, regressed over the last estimates, plus Gaussian
+    acceleration (paper Section VI's implementation; the authors' code had it once)."""
 
 
 class Resampling(StrEnum):

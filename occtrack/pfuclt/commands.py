@@ -103,9 +103,10 @@ def register(subparsers) -> None:
     g.add_argument(
         "--filter-accel-std",
         type=float,
-        default=60.0,
+        default=None,
         metavar="M/S2",
-        help="target_accel_std written to meta.json for the filter, m/s^2 (default 60)",
+        help="deprecated: target_accel_std written to meta.json instead of the true --target-accel-std, "
+        "m/s^2 (default: the true value; set a filter's value with estimate --accel-std)",
     )
     g.set_defaults(handler=_generate)
 

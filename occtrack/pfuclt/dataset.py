@@ -6,8 +6,9 @@ validation, which names the file, line and column of every problem, is most of i
 A dataset is a folder (issue 4, "Dataset format"):
 
 - ``meta.json``: ``robots``, ``field``, ``odometry_noise``, ``initial_poses``,
-  ``initial_pose_std``, ``initial_target``, ``initial_target_std``, ``target_accel_std``
-  (other keys are kept verbatim in :attr:`DatasetMeta.extra`).
+  ``initial_pose_std``, ``initial_target``, ``initial_target_std``, ``target_accel_std``, the
+  optional ``target_vertical_accel_std`` (other keys are kept verbatim in
+  :attr:`DatasetMeta.extra`).
 - ``landmarks.csv`` (``id,x,y``), ``odometry.csv`` (``t,robot,dx,dy,dtheta``),
   ``landmark_obs.csv`` (``t,robot,landmark,x,y,var_x,var_y,cov_xy``),
   ``target_obs.csv`` (``t,robot,x,y,z,var_x,var_y,var_z``), and the optional
@@ -62,6 +63,8 @@ SCHEMAS: dict[str, tuple[tuple[str, bool], ...]] = {
     "truth_target.csv": (("t", False), ("x", False), ("y", False), ("z", False)),
 }
 OPTIONAL_FILES = ("truth_robots.csv", "truth_target.csv")
+#: Optional meta.json keys with their meaning when absent (docs/pfuclt.md, "Dataset format").
+OPTIONAL_META_KEYS = ("target_vertical_accel_std",)
 META_KEYS = (
     "robots",
     "field",
@@ -93,7 +96,11 @@ class DatasetMeta:
     initial_object_std: tuple[float, float, float]
     """``initial_target_std``: prior standard deviations of the object position, m."""
     object_accel_std: float
-    """``target_accel_std``: standard deviation of the object's random acceleration per axis, m/s^2."""
+    """``target_accel_std``: std of the object's horizontal white acceleration, m/s^2 (the
+    constant-velocity model; the random-acceleration model takes it for every axis)."""
+    object_vertical_accel_std: float | None = None
+    """``target_vertical_accel_std`` (optional): std of its vertical acceleration, m/s^2;
+    ``None`` (absent) means 20 (:data:`occtrack.pfuclt.object_motion.VERTICAL_ACCEL_STD`)."""
     extra: dict = field(default_factory=dict, compare=False)
     """Other keys of meta.json, kept verbatim (e.g. the generator's settings)."""
 
@@ -245,6 +252,16 @@ def read_meta(path: Path) -> DatasetMeta:
     accel = raw["target_accel_std"]
     if isinstance(accel, bool) or not isinstance(accel, (int, float)) or not math.isfinite(accel) or accel < 0:
         raise _meta_error(path, text, "target_accel_std", f"expected a non-negative number, found {json.dumps(accel)}")
+    vertical = raw.get("target_vertical_accel_std")
+    if vertical is not None and (
+        isinstance(vertical, bool)
+        or not isinstance(vertical, (int, float))
+        or not math.isfinite(vertical)
+        or vertical < 0
+    ):
+        raise _meta_error(
+            path, text, "target_vertical_accel_std", f"expected a non-negative number, found {json.dumps(vertical)}"
+        )
     return DatasetMeta(
         robots=robots,
         field=fld,
@@ -254,7 +271,8 @@ def read_meta(path: Path) -> DatasetMeta:
         initial_object=checked["initial_target"],
         initial_object_std=checked["initial_target_std"],
         object_accel_std=float(accel),
-        extra={k: v for k, v in raw.items() if k not in META_KEYS},
+        object_vertical_accel_std=None if vertical is None else float(vertical),
+        extra={k: v for k, v in raw.items() if k not in META_KEYS + OPTIONAL_META_KEYS},
     )
 
 
@@ -269,6 +287,8 @@ def meta_to_json(meta: DatasetMeta) -> dict:
         "initial_target_std": list(meta.initial_object_std),
         "target_accel_std": meta.object_accel_std,
     }
+    if meta.object_vertical_accel_std is not None:
+        out["target_vertical_accel_std"] = meta.object_vertical_accel_std
     out.update(meta.extra)
     return out
 

@@ -52,9 +52,9 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--ekf-object-model",
-        default=ObjectModel.RANDOM_ACCELERATION.value,
-        choices=values(ObjectModel),
-        help="ekf: object model (default random-acceleration, the PFs' model)",
+        default=ObjectModel.CONSTANT_VELOCITY.value,
+        choices=(ObjectModel.CONSTANT_VELOCITY.value, ObjectModel.RANDOM_ACCELERATION.value),
+        help="ekf: object model, constant-velocity (the default, as the PFs') or random-acceleration",
     )
     e.add_argument(
         "--mmgo-stride",
@@ -108,17 +108,49 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--object-model",
-        default=ObjectModel.RANDOM_ACCELERATION.value,
+        default=ObjectModel.CONSTANT_VELOCITY.value,
         choices=values(ObjectModel),
-        help="PF object motion model: random-acceleration (paper V; the default) or constant-velocity "
-        "(paper VI: velocity from a line fitted to the last 10 object estimates)",
+        help="PF object motion model: constant-velocity (the default: velocity in each object sub-particle, "
+        "white acceleration), random-acceleration (paper V: no velocity; its std must cover the object's "
+        "travel per iteration) or regressed-velocity (paper VI: one velocity from a line through the last "
+        "10 estimates)",
     )
     e.add_argument(
         "--accel-std",
         type=float,
         default=None,
         metavar="M/S2",
-        help="object acceleration std, m/s^2 (default: meta.json's target_accel_std)",
+        help="object acceleration std, m/s^2: horizontal for constant-velocity, every axis for "
+        "random-acceleration (default: meta.json's target_accel_std)",
+    )
+    e.add_argument(
+        "--vertical-accel-std",
+        type=float,
+        default=None,
+        metavar="M/S2",
+        help="object vertical acceleration std, m/s^2 (default: meta.json's target_vertical_accel_std, else 20)",
+    )
+    e.add_argument(
+        "--outlier-probability",
+        type=float,
+        default=0.05,
+        metavar="P",
+        help="prior probability that an observation is a gross outlier, uniform within --outlier-range of "
+        "the observer; 0 gives Algorithm 1's Gaussian likelihoods (default 0.05)",
+    )
+    e.add_argument(
+        "--outlier-range",
+        type=float,
+        default=4.0,
+        metavar="M",
+        help="outliers are uniform within this distance of the observer, m (default 4)",
+    )
+    e.add_argument(
+        "--outlier-height",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="an object outlier's height is uniform in [0, this], m (default 2)",
     )
     e.add_argument(
         "--resampling",
@@ -188,6 +220,10 @@ def run_estimate(args) -> int:
         odometry_alphas=args.odometry_alphas,
         object_model=args.object_model,
         accel_std=args.accel_std,
+        vertical_accel_std=args.vertical_accel_std,
+        outlier_probability=args.outlier_probability,
+        outlier_range=args.outlier_range,
+        outlier_height=args.outlier_height,
         resampling=args.resampling,
         recovery=args.recovery,
         robot_recovery=args.robot_recovery,
@@ -199,6 +235,7 @@ def run_estimate(args) -> int:
         odometry_alphas=args.odometry_alphas,
         object_model=args.ekf_object_model,
         accel_std=args.accel_std,
+        vertical_accel_std=args.vertical_accel_std,
     )
     mmgo_options = dict(
         odometry_model=args.odometry_model,
@@ -240,6 +277,8 @@ def run_estimate(args) -> int:
     else:
         info["settings"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in mmgo_options.items()}
         info["mmgo"] = dict(result.info)
+    if "diagnostics" in result.info:
+        info["diagnostics"] = result.info["diagnostics"]
     summary = summarize(ds, result, drops, info)
     if args.method == "independent":
         summary.update(independent_summary(ds, result, args.fusion))

@@ -86,10 +86,10 @@ class GeneratorSettings:
     gravity: float = 9.81
     initial_pose_std: tuple[float, float, float] = (0.1, 0.1, 0.05)
     initial_target_std: tuple[float, float, float] = (0.1, 0.1, 0.1)
-    filter_accel_std: float = 60.0
-    """``target_accel_std`` written to meta.json for the filter's random-acceleration model,
-    m/s^2. It must cover the object's travel between iterations: at 33 Hz, 60 gives a 2.8 cm
-    std per iteration, about what a 1 m/s object covers (the authors used 10-30)."""
+    filter_accel_std: float | None = None
+    """``target_accel_std`` written to meta.json, m/s^2; ``None`` (the default) writes the true
+    ``target_accel_std``. Deprecated: a filter-side value belongs to ``estimate --accel-std``,
+    not to the data."""
 
     def __post_init__(self):
         if self.robots < 1:
@@ -326,7 +326,7 @@ def generate(settings: GeneratorSettings, rng: np.random.Generator) -> Dataset:
         initial_pose_std=tuple(float(v) for v in s.initial_pose_std),
         initial_object=tuple(float(v) for v in prior_object),
         initial_object_std=tuple(float(v) for v in s.initial_target_std),
-        object_accel_std=float(s.filter_accel_std),
+        object_accel_std=float(s.target_accel_std if s.filter_accel_std is None else s.filter_accel_std),
         extra={"generator": _settings_json(s)},
     )
     lm_ids = np.arange(s.landmarks)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectLikelihood, values
+from occtrack.pfuclt.robust import robust_loglik
 
 OBJECT_LIKELIHOODS = values(ObjectLikelihood)
 
@@ -33,20 +34,15 @@ def _combine(per_robot: np.ndarray, combine: ObjectLikelihood) -> np.ndarray:
     raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
 
 
-def landmark_loglik(
+def landmark_mahalanobis(
     robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray
 ) -> np.ndarray:
-    """Line 13 (Eq. 13): ``log w^{[m], r_n} = sum_l log p(z^{r_n, l} | x^{[m], r_n}, L_map)``.
+    """(M, K) Mahalanobis distances squared of K landmark observations from every sub-particle.
 
     ``robots`` (M, N, 3) robot sub-particles; for K landmark observations: ``observer`` (K,)
     robot index n of the observer, ``lm_xy`` (K, 2) the landmark's map position, ``z`` (K, 2)
     the measured position in the robot frame, ``cov`` (K, 3) = (var_x, var_y, cov_xy).
-    Returns (M, N); robots without observations get 0 (a neutral weight).
     """
-    M, N, _ = robots.shape
-    out = np.zeros((M, N))
-    if len(observer) == 0:
-        return out
     p = robots[:, observer, :]  # (M, K, 3)
     rx = lm_xy[:, 0] - p[..., 0]
     ry = lm_xy[:, 1] - p[..., 1]
@@ -55,11 +51,54 @@ def landmark_loglik(
     ey = z[:, 1] - (c * ry - s * rx)
     vx, vy, cxy = cov[:, 0], cov[:, 1], cov[:, 2]
     det = vx * vy - cxy * cxy
-    maha = (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / det
-    # Summing per robot with a one-hot (K, N) product avoids a Python loop over robots.
-    onehot = np.zeros((len(observer), N))
+    return (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / det
+
+
+def per_robot_sum(values: np.ndarray, observer: np.ndarray, robots: int) -> np.ndarray:
+    """(M, N): ``values`` (M, K) of K observations summed per observing robot index."""
+    # A one-hot (K, N) product avoids a Python loop over robots.
+    onehot = np.zeros((len(observer), robots))
     onehot[np.arange(len(observer)), observer] = 1.0
-    return (-0.5 * maha) @ onehot
+    return values @ onehot
+
+
+def landmark_loglik(
+    robots: np.ndarray,
+    observer: np.ndarray,
+    lm_xy: np.ndarray,
+    z: np.ndarray,
+    cov: np.ndarray,
+    cut: np.ndarray | None = None,
+) -> np.ndarray:
+    """Line 13 (Eq. 13): ``log w^{[m], r_n} = sum_l log p(z^{r_n, l} | x^{[m], r_n}, L_map)``.
+
+    Arguments as :func:`landmark_mahalanobis`. With ``cut`` (K,) each observation's likelihood
+    is the outlier mixture of :mod:`occtrack.pfuclt.robust`, else the Gaussian.
+    Returns (M, N); robots without observations get 0 (a neutral weight).
+    """
+    M, N, _ = robots.shape
+    if len(observer) == 0:
+        return np.zeros((M, N))
+    d2 = landmark_mahalanobis(robots, observer, lm_xy, z, cov)
+    ll = -0.5 * d2 if cut is None else robust_loglik(d2.T, cut).T
+    return per_robot_sum(ll, observer, N)
+
+
+def object_mahalanobis_pairs(
+    robots: np.ndarray, object_particles: np.ndarray, observer: np.ndarray, z: np.ndarray, var: np.ndarray
+) -> np.ndarray:
+    """(J, M) Mahalanobis distances squared of J object observations on row-aligned pairs.
+
+    Row m pairs robot sub-particles ``robots[m]`` with object sub-particle ``object_particles[m]``
+    (M, 3); ``observer`` (J,) robot indices, ``z`` (J, 3) in the robot frame, ``var`` (J, 3).
+    """
+    p = robots[:, observer, :]  # (M, J, 3)
+    rx, ry = object_particles[:, None, 0] - p[..., 0], object_particles[:, None, 1] - p[..., 1]
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    ex = z[:, 0] - (c * rx + s * ry)
+    ey = z[:, 1] - (c * ry - s * rx)
+    ez = z[:, 2] - object_particles[:, None, 2]
+    return (ex * ex / var[:, 0] + ey * ey / var[:, 1] + ez * ez / var[:, 2]).T
 
 
 def object_loglik_pairs(
@@ -69,21 +108,17 @@ def object_loglik_pairs(
     z: np.ndarray,
     var: np.ndarray,
     combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
+    cut: np.ndarray | None = None,
 ) -> np.ndarray:
     """Line 22 (Eq. 14) on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,).
 
-    ``object_particles`` (M, 3); for J object observations ``observer`` (J,) robot indices,
-    ``z`` (J, 3) in the robot frame and ``var`` (J, 3) their variances.
+    Arguments as :func:`object_mahalanobis_pairs`; with ``cut`` (J,) the outlier mixture of
+    :mod:`occtrack.pfuclt.robust` per observation, else the Gaussian.
     """
-    per = np.zeros((max(len(observer), 1), robots.shape[0]))
-    for j, n in enumerate(observer):
-        p = robots[:, n, :]
-        rx, ry = object_particles[:, 0] - p[:, 0], object_particles[:, 1] - p[:, 1]
-        c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
-        ex = z[j, 0] - (c * rx + s * ry)
-        ey = z[j, 1] - (c * ry - s * rx)
-        ez = z[j, 2] - object_particles[:, 2]
-        per[j] = -0.5 * (ex * ex / var[j, 0] + ey * ey / var[j, 1] + ez * ez / var[j, 2])
+    if len(observer) == 0:
+        return np.zeros(robots.shape[0])
+    d2 = object_mahalanobis_pairs(robots, object_particles, observer, z, var)
+    per = -0.5 * d2 if cut is None else robust_loglik(d2, cut)
     return _combine(per, combine)
 
 

@@ -9,10 +9,14 @@ cm off, and the odometry noise of a 1-cm step is far too small (and mostly along
 travel) to move the cloud back. The error stays at 0.3-0.9 m indefinitely.
 
 The remedy here is sensor resetting (Lenser & Veloso, ICRA 2000), the robot counterpart of the
-object recovery that the authors' code uses for the object: when even the best sub-particle of
-robot n explains its landmark observations badly (Mahalanobis distance squared above
-``robot_lost_maha`` per observation), a fraction of its sub-particles is redrawn at poses that
-explain one or two of the observations, before the weighting of lines 11-15. Everything else of
+object recovery that the authors' code uses for the object: when the best sub-particle of robot
+n explains half or more of its landmark observations badly (Mahalanobis distance squared above
+``robot_lost_maha``), poses are drawn that explain one or two of the observations; if the best
+of them explains the observations better than that sub-particle (by ``robot_reset_margin`` in
+log-likelihood, with the outlier mixture of :mod:`occtrack.pfuclt.robust`), a fraction of the
+robot's sub-particles is replaced by them, before the weighting of lines 11-15. The test keeps a
+gross outlier from resetting a well-localised robot, and catches a robot that explains one
+landmark well on the wrong side of it and treats the other as the outlier. Everything else of
 Algorithm 1 is unchanged; Property 3 (each robot weighed by its own observations) is what makes
 it possible to redraw one robot's column without touching the others.
 """
@@ -24,17 +28,27 @@ import numpy as np
 from occtrack.pfuclt.motion import wrap_angle
 
 
-def lost_robots(logw: np.ndarray, landmark_observer: np.ndarray, threshold: float) -> np.ndarray:
-    """Robot indices of the robots whose best sub-particle has Mahalanobis^2 > ``threshold`` per observation.
+def suspect_robots(d2: np.ndarray, logw: np.ndarray, landmark_observer: np.ndarray, threshold: float) -> np.ndarray:
+    """Robot indices of the robots that may be lost: at its best sub-particle, at least half of
+    its landmark observations have a Mahalanobis distance squared above ``threshold``.
 
-    ``logw`` (M, N) is line 13's log landmark likelihood, ``-0.5`` times the summed Mahalanobis
-    distances squared, so ``-2 max_m logw[m, n]`` is robot n's best total; ``landmark_observer``
-    (K,) is the robot index of each landmark observation.
+    ``d2`` (M, K) are the distances of the K landmark observations from every sub-particle,
+    ``logw`` (M, N) line 13's log landmark likelihoods (whose column maximum is each robot's
+    best sub-particle), ``landmark_observer`` (K,) the robot index of each observation. A
+    suspect is lost only if poses drawn from its observations explain them better
+    (:func:`better_poses`): one gross outlier among good observations is then told apart from a
+    robot that explains one landmark on the wrong side of it.
     """
     N = logw.shape[1]
+    best = np.argmax(logw, axis=0)  # (N,) best row per robot
+    far = d2[best[landmark_observer], np.arange(len(landmark_observer))] > threshold
     counts = np.bincount(landmark_observer, minlength=N)
-    best = -2.0 * logw.max(axis=0)
-    return np.flatnonzero((counts > 0) & (best > threshold * np.maximum(counts, 1)))
+    return np.flatnonzero((counts > 0) & (np.bincount(landmark_observer, weights=far, minlength=N) >= 0.5 * counts))
+
+
+def better_poses(candidate_loglik: np.ndarray, best_loglik: float, margin: float) -> bool:
+    """The best of the candidate poses' log-likelihoods (k,) beats the current best by ``margin``."""
+    return bool(len(candidate_loglik)) and float(candidate_loglik.max()) > best_loglik + margin
 
 
 def _noisy(z: np.ndarray, cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -44,12 +44,33 @@ class FilterSettings:
     odometry_alphas: tuple[float, float, float, float] | None = None
     """Alphas for every robot instead of meta.json's; required meaning depends on the model.
     ``None`` with ``linear-std`` uses the authors' (0.015, 0.1, 0.5, 0.001)."""
-    object_model: ObjectModel = ObjectModel.RANDOM_ACCELERATION
-    """``random-acceleration`` (paper V) or ``constant-velocity`` (paper VI, regression)."""
+    object_model: ObjectModel = ObjectModel.CONSTANT_VELOCITY
+    """``constant-velocity`` (velocity in each object sub-particle, the default),
+    ``random-acceleration`` (paper V, no velocity) or ``regressed-velocity`` (paper VI's
+    regression over past estimates)."""
     accel_std: float | None = None
-    """Object random acceleration std per axis, m/s^2; ``None`` uses meta.json's."""
+    """Object acceleration std, m/s^2, instead of meta.json's ``target_accel_std``: horizontal for
+    ``constant-velocity`` and ``regressed-velocity``, every axis for ``random-acceleration``
+    (where it must cover the object's travel per iteration, not its acceleration)."""
+    vertical_accel_std: float | None = None
+    """Vertical acceleration std, m/s^2, instead of meta.json's ``target_vertical_accel_std``
+    (absent there: 20, about 2 g; ``constant-velocity`` only)."""
+    object_velocity_std: float = 1.0
+    """std of an unknown object velocity, m/s: the prior, and sub-particles redrawn from an observation."""
+    object_in_field: bool = True
+    """Mirror object sub-particles that leave meta.json's field, or go below the ground or above
+    ``object_max_height``, back inside (``constant-velocity``)."""
+    object_max_height: float = 3.0
+    """The highest the object goes, m (a ball kicked at 7 m/s rises 2.5 m)."""
     velocity_window: int = 10
-    """Number of recent object estimates in the velocity regression (constant-velocity)."""
+    """Number of recent object estimates in the velocity regression (``regressed-velocity``)."""
+    outlier_probability: float = 0.05
+    """Prior probability that a landmark or object observation is a gross outlier
+    (:mod:`occtrack.pfuclt.robust`); 0 gives the Gaussian likelihoods of Algorithm 1."""
+    outlier_range: float = 4.0
+    """Outliers are uniform within this distance of the observer, m."""
+    outlier_height: float = 2.0
+    """An object outlier's height is uniform in [0, this], m."""
     resampling: Resampling = Resampling.LOW_VARIANCE
     """``low-variance`` (paper's suggestion), ``multinomial``, or ``keep-best-half`` (authors'
     code: the best half of the rows is kept as is, the other half drawn multinomially)."""
@@ -60,7 +81,11 @@ class FilterSettings:
     rearrange: bool = True
     """Sort and swap sub-particles (PF-UCLT); ``False`` gives the naive joint PF."""
     object_lost_after: float = 0.5
-    """Unseen time, s, after which a new object observation triggers the recovery redraw."""
+    """Time, s, without an object observation that passed the outlier gate (unseen, or seen but
+    every observation an outlier) after which an object observation triggers the recovery redraw."""
+    object_lost_iterations: int = 2
+    """The object is also lost, and redrawn, after this many consecutive iterations in which it
+    was observed and every observation was an outlier (0: only ``object_lost_after``)."""
     recovery_fraction: float = 0.5
     """Fraction of object sub-particles redrawn on recovery (the authors' code: half)."""
     recovery: ObjectRecovery = ObjectRecovery.GAUSSIAN
@@ -77,8 +102,14 @@ class FilterSettings:
     """``landmarks``: redraw part of a lost robot's sub-particles from its landmark
     observations (sensor resetting, our choice for paper VI-B's recovery); ``none``: off."""
     robot_lost_maha: float = 13.8
-    """A robot is lost when its best sub-particle's Mahalanobis distance squared per landmark
-    observation exceeds this (13.8: the chi-square 99.9 % point with 2 degrees of freedom)."""
+    """A robot may be lost when half or more of its landmark observations are farther than this
+    Mahalanobis distance squared from its best sub-particle (13.8: the chi-square 99.9 % point
+    with 2 degrees of freedom)."""
+    robot_lost_iterations: int = 3
+    """... at this many consecutive iterations in which it observed landmarks."""
+    robot_reset_margin: float = 2.0
+    """It is re-localised when poses drawn from its observations beat that sub-particle's log
+    likelihood by more than this (2: a likelihood ratio of e^2 = 7.4)."""
     robot_recovery_fraction: float = 0.5
     """Fraction of a lost robot's sub-particles redrawn (as for the object: half)."""
     robot_recovery_heading_std: float = 0.05
@@ -92,5 +123,17 @@ class FilterSettings:
         for name in ("recovery_fraction", "robot_recovery_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.outlier_probability < 1.0:
+            raise ValueError(f"outlier_probability must be in [0, 1), got {self.outlier_probability}")
+        for name in ("outlier_range", "outlier_height"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("accel_std", "vertical_accel_std"):
+            if getattr(self, name) is not None and not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if self.object_lost_iterations < 0:
+            raise ValueError(f"object_lost_iterations must be >= 0, got {self.object_lost_iterations}")
+        if not self.object_velocity_std >= 0.0:
+            raise ValueError(f"object_velocity_std must be non-negative, got {self.object_velocity_std}")
         if not self.robot_lost_maha > 0.0:
             raise ValueError(f"robot_lost_maha must be positive, got {self.robot_lost_maha}")

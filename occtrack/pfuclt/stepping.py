@@ -80,7 +80,8 @@ class RunResult:
     seconds: np.ndarray
     """(T,) wall time of each ``step`` call, s."""
     info: dict = field(default_factory=dict)
-    """Method-specific extras (e.g. the ``independent`` filters' per-robot estimates)."""
+    """Method-specific extras (e.g. the ``independent`` filters' per-robot estimates); with
+    ``"diagnostics"`` the estimator's ``summary_diagnostics()`` (summary.json's ``diagnostics``)."""
 
 
 def run_stepper(ds: Dataset, estimator: Estimator, *, progress: bool = False, desc: str = "estimate") -> RunResult:
@@ -105,4 +106,8 @@ def run_stepper(ds: Dataset, estimator: Estimator, *, progress: bool = False, de
     finally:
         if bar is not None:
             bar.close()
-    return RunResult(tuple(ds.meta.robots), times, robots, object_position, updated, seconds)
+    result = RunResult(tuple(ds.meta.robots), times, robots, object_position, updated, seconds)
+    diagnostics = getattr(estimator, "summary_diagnostics", None)
+    if diagnostics is not None:
+        result.info["diagnostics"] = diagnostics()
+    return result

@@ -9,9 +9,10 @@ joint covariance, so cross-correlations between robots through the shared object
   model of :mod:`occtrack.pfuclt.motion` (the same decomposition and noise as the particle
   filters): ``P_nn <- G P_nn G^T + V Sigma_u V^T`` with G the Jacobian of the new pose in the
   old, V in (rot1, trans, rot2) and ``Sigma_u`` the Table 5.6 (or linear-std) variances.
-  The object follows ``random-acceleration`` (default, the PF's model: position random walk
-  with std ``1/2 sigma_a dt^2`` per axis) or ``constant-velocity`` (state with velocity and
-  white-noise acceleration, as in [5]).
+  The object follows ``constant-velocity`` (default, as the PFs' and the EKF of [5]: state with
+  velocity and white acceleration of std ``target_accel_std`` on x, y and
+  ``target_vertical_accel_std`` on z) or ``random-acceleration`` (position random walk with std
+  ``1/2 sigma_a dt^2`` per axis, the PFs' paper-V model).
 - **Update.** All landmark and object observations of a time stamp are stacked into one update
   with ``h = R(theta)^T (l - p)`` for landmarks and ``[R(theta)^T (o_xy - p), o_z]`` for the
   object, analytic Jacobians, and Joseph-form covariance update for numerical symmetry.
@@ -33,11 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from occtrack.pfuclt.choices import ObjectModel, OdometryModel, parse_choice, values
+from occtrack.pfuclt.choices import ObjectModel, OdometryModel, parse_choice
 from occtrack.pfuclt.estimator import StepInput, StepResult
 from occtrack.pfuclt.motion import decompose, odometry_std, team_alphas, wrap_angle
+from occtrack.pfuclt.object_motion import VERTICAL_ACCEL_STD
 
-EKF_OBJECT_MODELS = values(ObjectModel)
+EKF_OBJECT_MODELS = (ObjectModel.CONSTANT_VELOCITY.value, ObjectModel.RANDOM_ACCELERATION.value)
 
 
 @dataclass(frozen=True)
@@ -48,10 +50,14 @@ class EKFSettings:
     """``variance`` (Table 5.6 with the dataset's alphas) or ``linear-std`` (the authors' code)."""
     odometry_alphas: tuple[float, float, float, float] | None = None
     """Alphas for every robot instead of meta.json's."""
-    object_model: ObjectModel = ObjectModel.RANDOM_ACCELERATION
-    """``random-acceleration`` (position only, as the PFs) or ``constant-velocity`` (with velocity)."""
+    object_model: ObjectModel = ObjectModel.CONSTANT_VELOCITY
+    """``constant-velocity`` (with velocity, the default) or ``random-acceleration`` (position only)."""
     accel_std: float | None = None
-    """Object acceleration std per axis, m/s^2; ``None`` uses meta.json's ``target_accel_std``."""
+    """Object acceleration std, m/s^2 (horizontal for constant-velocity, every axis for
+    random-acceleration); ``None`` uses meta.json's ``target_accel_std``."""
+    vertical_accel_std: float | None = None
+    """Vertical acceleration std, m/s^2 (constant-velocity); ``None``: meta.json's
+    ``target_vertical_accel_std``, else 20 (as the PFs)."""
     velocity_std: float = 1.0
     """Prior std of the object velocity, m/s (``constant-velocity`` only)."""
     robot_lost_after: float = 1.0
@@ -68,6 +74,8 @@ class EKFSettings:
     def __post_init__(self):
         object.__setattr__(self, "odometry_model", parse_choice(OdometryModel, self.odometry_model, "odometry model"))
         object.__setattr__(self, "object_model", parse_choice(ObjectModel, self.object_model, "EKF object model"))
+        if self.object_model not in EKF_OBJECT_MODELS:
+            raise ValueError(f"unknown EKF object model {self.object_model.value!r}; choose one of {EKF_OBJECT_MODELS}")
 
 
 def odometry_jacobians(pose: np.ndarray, d: np.ndarray):
@@ -141,6 +149,10 @@ class JointEKF:
         self._lm_xy = np.asarray([landmarks[i] for i in self._lm_ids], dtype=float).reshape(-1, 2)
         self.alphas = team_alphas(meta, self.robot_ids, settings.odometry_model, settings.odometry_alphas)
         self.accel_std = meta.object_accel_std if settings.accel_std is None else float(settings.accel_std)
+        vertical = settings.vertical_accel_std
+        if vertical is None:
+            vertical = VERTICAL_ACCEL_STD if meta.object_vertical_accel_std is None else meta.object_vertical_accel_std
+        self.vertical_accel_std = float(vertical)
         self.cv = settings.object_model == ObjectModel.CONSTANT_VELOCITY
         n_object = 6 if self.cv else 3
         self.x = np.concatenate(
@@ -161,6 +173,9 @@ class JointEKF:
         self.t = float(t0)
         self.last_odometry = np.full(N, float(t0))
         self.last_seen = float(t0)
+        self.reinits = 0
+        self._object_nis: list[float] = []
+        self._landmark_nis: list[float] = []
 
     # ------------------------------------------------------------------ prediction
 
@@ -194,7 +209,8 @@ class JointEKF:
             return
         F = np.eye(6)
         F[:3, 3:] = dt * np.eye(3)
-        Q = np.kron(np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]]), np.eye(3)) * q
+        axes = np.diag([q, q, self.vertical_accel_std**2])
+        Q = np.kron(np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]]), axes)
         b = slice(o, o + 6)
         self.x[b] = F @ self.x[b]
         self.P[b, :] = F @ self.P[b, :]
@@ -240,11 +256,34 @@ class JointEKF:
         PHt = self.P @ H.T
         S = H @ PHt + R
         K = np.linalg.solve(S, PHt.T).T  # K = P H^T S^-1 (S is symmetric)
-        self.x += K @ (z - h)
+        nu = z - h
+        self._record_nis(nu, S, len(inp.landmark_observer), len(inp.object_observer))
+        self.x += K @ nu
         self.x[2 : 3 * self.N : 3] = wrap_angle(self.x[2 : 3 * self.N : 3])
         A = np.eye(len(self.x)) - K @ H
         self.P = A @ self.P @ A.T + K @ R @ K.T  # Joseph form keeps P symmetric positive
         self.P = 0.5 * (self.P + self.P.T)
+
+    def _record_nis(self, nu: np.ndarray, S: np.ndarray, K: int, J: int) -> None:
+        """NIS of each observation's block of the stacked innovation (landmarks 2, object 3 rows)."""
+        for count, width, base, out in ((K, 2, 0, self._landmark_nis), (J, 3, 2 * K, self._object_nis)):
+            for k in range(count):
+                b = slice(base + width * k, base + width * (k + 1))
+                out.append(float(nu[b] @ np.linalg.solve(S[b, b], nu[b])))
+
+    def summary_diagnostics(self) -> dict:
+        """NIS of the observations and object re-initialisations (``summary.json["diagnostics"]``)."""
+
+        def stat(values, fn):
+            return float(fn(values)) if values else None
+
+        return {
+            "object_reacquisitions": self.reinits,
+            "object_nis_mean": stat(self._object_nis, np.mean),
+            "object_nis_median": stat(self._object_nis, np.median),
+            "landmark_nis_mean": stat(self._landmark_nis, np.mean),
+            "landmark_nis_median": stat(self._landmark_nis, np.median),
+        }
 
     def step(self, inp: StepInput) -> StepResult:
         """Predict the robots whose odometry arrived and the object, then one update with every observation."""
@@ -265,6 +304,7 @@ class JointEKF:
             seen = len(inp.object_observer) > 0
             if seen and t - self.last_seen > self.settings.object_lost_after:
                 self._reinit_object(inp)
+                self.reinits += 1
             self.update(inp)
             if seen:
                 self.last_seen = t

@@ -34,6 +34,7 @@ import numpy as np
 
 from occtrack.pfuclt.choices import Fusion, parse_choice, values
 from occtrack.pfuclt.dataset import Dataset
+from occtrack.pfuclt.diagnostics import RunDiagnostics
 from occtrack.pfuclt.estimator import StepInput, StepResult
 from occtrack.pfuclt.filter import PFUCLT, FilterSettings
 from occtrack.pfuclt.metrics import object_errors
@@ -102,6 +103,14 @@ class IndependentPFs:
         self.objects: list[np.ndarray] = []
         self.log_ws: list[np.ndarray] = []
         self.inv_traces: list[np.ndarray] = []
+
+    def summary_diagnostics(self) -> dict:
+        """The filters' diagnostics pooled (``summary.json["diagnostics"]``)."""
+        merged = RunDiagnostics.merged([pf.diagnostics for pf in self.filters])
+        ids = [pf.robot_ids[0] for pf in self.filters]
+        return merged.summary(
+            ids, sum(pf.object.resets for pf in self.filters), sum(pf.object.reacquisitions for pf in self.filters)
+        )
 
     def step(self, inp: StepInput) -> StepResult:
         """Step every robot's filter with its own rows, then fuse their object estimates."""

@@ -18,9 +18,12 @@ the ball" (paper Sections I and VI-A). Our version, a factor graph solved by Lev
   zero-motion factor with std ``robot_max_speed x dt`` and ``robot_max_turn_rate x dt``.
 - **Observation factors.** Landmark and object observations with their covariances, the same
   models as the filters: ``z = R(theta)^T (l - p)`` and ``z = [R(theta)^T (o_xy - p), o_z]``.
-- **Object motion.** The filters' random-acceleration model without velocity is a position
-  random walk: per filter iteration of length dt its std is ``1/2 sigma_a dt^2`` per axis, so
-  between nodes ``delta`` apart the variance is ``(delta / dt) (1/2 sigma_a dt^2)^2``.
+- **Object motion.** A position random walk (there is no velocity state). By default its std
+  between nodes ``delta`` apart is ``object_speed x delta`` per axis: an object moving at about
+  ``object_speed`` (1 m/s) covers that much. meta.json's ``target_accel_std`` is a physical
+  acceleration, which a model without velocity cannot use. With ``accel_std`` given, the walk
+  is the PFs' random-acceleration model: per filter iteration of length dt its std is
+  ``1/2 sigma_a dt^2`` per axis, so between nodes the variance is ``(delta / dt) (1/2 sigma_a dt^2)^2``.
 - **Priors.** meta.json's initial poses and object position at the start node.
 
 Each Levenberg-Marquardt iteration solves ``(J^T J + lambda diag(J^T J)) dx = -J^T r``. The
@@ -85,7 +88,9 @@ class MMGOSettings:
     odometry_model: OdometryModel = OdometryModel.VARIANCE
     odometry_alphas: tuple[float, float, float, float] | None = None
     accel_std: float | None = None
-    """Object acceleration std, m/s^2, of the random walk; ``None`` uses meta.json's."""
+    """Object random-acceleration std, m/s^2, of the random walk; ``None``: ``object_speed``'s walk."""
+    object_speed: float = 1.0
+    """The object's typical speed, m/s: the random walk's std is this times the time between nodes."""
     min_odometry_std: float = 1e-3
     """Floor std added to each composed odometry factor, m and rad."""
     robot_max_speed: float = 0.5
@@ -185,9 +190,11 @@ class MMGOProblem:
         oo = ds.object_obs
         object_k, object_ok = at_nodes(oo["t"])
 
-        accel = meta.object_accel_std if s.accel_std is None else float(s.accel_std)
         dt_it = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 1.0
-        rw_var = np.maximum(np.diff(nodes) / dt_it, 1.0) * (0.5 * accel * dt_it**2) ** 2
+        if s.accel_std is None:
+            rw_var = (s.object_speed * np.maximum(np.diff(nodes), dt_it)) ** 2
+        else:
+            rw_var = np.maximum(np.diff(nodes) / dt_it, 1.0) * (0.5 * float(s.accel_std) * dt_it**2) ** 2
 
         self.factors = Factors(
             odo_robot=np.concatenate([g_robot, miss_robot]).astype(np.int64),
