@@ -72,6 +72,15 @@ class RobotRecovery(StrEnum):
     """Algorithm 1 only."""
 
 
+class StatedNoise(StrEnum):
+    """Which observation variances the generator writes (``generate-dataset --stated-noise``)."""
+
+    TRUE = "true"
+    """The variances of the noise that was drawn."""
+    PAPER = "paper"
+    """The paper's stated sigma^2 = 0.64 m^2 on x and y and 0.25 m^2 on z (Section V)."""
+
+
 class Fusion(StrEnum):
     """Fusion of the ``independent`` filters' object estimates (paper Section V-A, methods 1-4)."""
 

@@ -16,6 +16,7 @@ from occtrack.pfuclt import estimate_command
 from occtrack.pfuclt.arguments import float_list, positive_range
 from occtrack.pfuclt.choices import (
     Fusion,
+    StatedNoise,
     values,
 )
 
@@ -108,6 +109,72 @@ def register(subparsers) -> None:
         help="deprecated: target_accel_std written to meta.json instead of the true --target-accel-std, "
         "m/s^2 (default: the true value; set a filter's value with estimate --accel-std)",
     )
+    g.add_argument(
+        "--kick-rate",
+        type=float,
+        default=0.2,
+        metavar="PER_S",
+        help="kicks per second while the ball rolls, 1/s (default 0.2)",
+    )
+    g.add_argument(
+        "--kick-speed",
+        type=float_list(2, "--kick-speed", nonnegative=True),
+        default=(2.0, 4.0),
+        metavar="MIN,MAX",
+        help="range of a kick's vertical speed, m/s (default 2,4)",
+    )
+    g.add_argument(
+        "--kick-horizontal-speed",
+        type=float_list(2, "--kick-horizontal-speed", nonnegative=True),
+        default=(0.0, 0.0),
+        metavar="MIN,MAX",
+        help="fault: range of a kick's horizontal speed, m/s, in a random direction, undamped until "
+        "the ball lands: a ball kicked into the air (default 0,0: kicks only lift it)",
+    )
+    g.add_argument(
+        "--outlier-fraction",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="fault: fraction of landmark and object observations replaced by gross outliers, uniform "
+        "within the observation range (5 m if unlimited) and 0-2 m high; dimensionless, 0-1 (default 0)",
+    )
+    g.add_argument(
+        "--biased-robot",
+        type=int,
+        default=None,
+        metavar="ID",
+        help="fault: a teammate whose observations and odometry are worse than stated, like the paper's "
+        "OMNI4 (default: none)",
+    )
+    g.add_argument(
+        "--biased-noise",
+        type=float,
+        default=0.3,
+        metavar="M",
+        help="--biased-robot: extra noise std on its observations' x and y, m, unstated (default 0.3)",
+    )
+    g.add_argument(
+        "--biased-offset",
+        type=float_list(2, "--biased-offset"),
+        default=(0.1, 0.0),
+        metavar="DX,DY",
+        help="--biased-robot: constant offset of its observations in its own frame, m, unstated (default 0.1,0)",
+    )
+    g.add_argument(
+        "--biased-odometry-scale",
+        type=float,
+        default=2.0,
+        metavar="K",
+        help="--biased-robot: factor on its odometry noise std, unstated (default 2)",
+    )
+    g.add_argument(
+        "--stated-noise",
+        default=StatedNoise.TRUE.value,
+        choices=values(StatedNoise),
+        help="variances written with the observations: true (the default) or paper (the paper's "
+        "sigma^2 = 0.64 m^2 on x and y, 0.25 m^2 on z, whatever the true noise)",
+    )
     g.set_defaults(handler=_generate)
 
     estimate_command.register(subparsers)
@@ -180,6 +247,15 @@ def _generate(args) -> int:
             noise_scale=args.noise_scale,
             target_accel_std=args.target_accel_std,
             filter_accel_std=args.filter_accel_std,
+            kick_rate=args.kick_rate,
+            kick_speed=tuple(args.kick_speed),
+            kick_horizontal_speed=tuple(args.kick_horizontal_speed),
+            outlier_fraction=args.outlier_fraction,
+            biased_robot=args.biased_robot,
+            biased_noise=args.biased_noise,
+            biased_offset=tuple(args.biased_offset),
+            biased_odometry_scale=args.biased_odometry_scale,
+            stated_noise=args.stated_noise,
         )
         dataset = generate(settings, np.random.default_rng(args.seed))
     except ValueError as exc:
