@@ -146,3 +146,19 @@ def test_failures_smoke(tmp_path):
 def test_experiment_errors(tmp_path, capsys):
     assert main(["experiment", "pfuclt-fig2", "--runs", "0", "--out", str(tmp_path)]) == 2
     assert "--runs" in capsys.readouterr().err
+
+
+def test_robustness_smoke(tmp_path):
+    out = tmp_path / "robustness"
+    args = ["experiment", "pfuclt-robustness", "--datasets", "1", "--duration", "6", "--particles", "50"]
+    args += ["--methods", "pfuclt,independent", "--sweeps", "outliers,biased", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    r = _load(out, "robustness")
+    assert r["figures"] == ["robustness_outliers.png", "robustness_biased.png"]
+    rows = r["sweeps"]["outliers"]["results"]
+    assert [row["value"] for row in rows] == [0.0, 0.05, 0.2]
+    assert set(rows[0]["methods"]) == {"pfuclt", "independent"}
+    assert rows[0]["methods"]["independent"]["fusion"] in rows[0]["methods"]["independent"]["target_error_by_fusion"]
+    biased = r["sweeps"]["biased"]["results"][1]["methods"]["pfuclt"]
+    assert biased["robot_error_biased_median_m"] > 0 and biased["robot_error_median_m"] > 0
+    assert "**outliers**" in (out / "robustness.md").read_text()

@@ -181,3 +181,34 @@ def plot_failures(samples: dict, robots: list[str], scenario: str, path: Path) -
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_robustness(sweep: str, data: dict, path: Path) -> Path:
+    """``pfuclt-robustness``: robot and object median errors against the sweep's value, per method
+    (one row of panels per team size N)."""
+    plt = _plt()
+    rows = data["results"]
+    sizes = sorted({r["robots"] for r in rows})
+    methods = list(rows[0]["methods"])
+    fig, axes = plt.subplots(len(sizes), 2, figsize=(10, 3.4 * len(sizes)), squeeze=False)
+    for i, n in enumerate(sizes):
+        sel = [r for r in rows if r["robots"] == n]
+        labels = [f"{r['value']:g}" for r in sel]
+        for ax, key, what in (
+            (axes[i, 0], "robot_error_median_m", "robot 2-D error, median (m)"),
+            (axes[i, 1], "target_error_median_m", "object 3-D error, median (m)"),
+        ):
+            for m in methods:
+                values = [r["methods"][m][key] for r in sel]
+                values = [np.nan if v is None else v for v in values]
+                ax.plot(labels, values, "o-", color=COLORS.get(m), label=m)
+            ax.set_yscale("log")
+            ax.set_ylabel(what)
+            ax.set_xlabel(data["parameter"])
+            ax.set_title(f"{sweep}, N = {n}")
+            ax.grid(alpha=0.3, which="both")
+        axes[i, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

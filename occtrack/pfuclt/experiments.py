@@ -1,4 +1,4 @@
-"""``occtrack experiment pfuclt-fig2 | pfuclt-fig3 | pfuclt-fig4 | pfuclt-failures``.
+"""``occtrack experiment pfuclt-fig2 | pfuclt-fig3 | pfuclt-fig4 | pfuclt-failures | pfuclt-robustness``.
 
 Each command reproduces one experiment of Ahmad, Lawless & Lima (T-RO 2017) in simulation,
 writes ``DIR/<name>.json`` and its box-plot figures in ``DIR``, and shows a tqdm progress bar
@@ -129,6 +129,34 @@ def register(subparsers) -> None:
         help="PF methods: re-localise lost robots from their landmarks (default) or not",
     )
     ff.set_defaults(handler=_failures)
+
+    fr = nested.add_parser(
+        "pfuclt-robustness",
+        help="PF-UCLT and the baselines against misstated noise, outliers and a biased teammate",
+        description="Robot and object median errors of pfuclt, naive, independent (best fusion) and ekf "
+        "against the acceleration std given to the filters (true 2 m/s^2), the fraction of gross "
+        "outliers, misstated odometry alphas and a teammate worse than stated; generated 40 s datasets.",
+    )
+    fr.add_argument("--out", type=Path, required=True, help="output folder for the JSON, Markdown and figures")
+    fr.add_argument("--datasets", type=int, default=3, help="datasets per condition (default 3)")
+    fr.add_argument("--robots", type=_ints, default=(4,), help="team sizes N (default 4)")
+    fr.add_argument("--duration", type=float, default=40.0, help="dataset length, s (default 40)")
+    fr.add_argument("--particles", type=int, default=250, help="particles M (default 250)")
+    fr.add_argument("--seed", type=int, default=0, help="base seed of datasets and filters (default 0)")
+    fr.add_argument(
+        "--methods",
+        type=_names(("pfuclt", "naive", "independent", "ekf")),
+        default=("pfuclt", "naive", "independent", "ekf"),
+        help="comma-separated methods (default pfuclt,naive,independent,ekf)",
+    )
+    fr.add_argument(
+        "--sweeps",
+        type=_names(("acceleration", "outliers", "odometry", "biased")),
+        default=("acceleration", "outliers", "odometry", "biased"),
+        help="comma-separated sweeps (default acceleration,outliers,odometry,biased)",
+    )
+    fr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fr.set_defaults(handler=_robustness, runs=1)
 
 
 def _check(args) -> None:
@@ -264,4 +292,30 @@ def _failures(args) -> int:
         bar.close()
     figs = [plot_failures(samples[sc], report["robots"], sc, args.out / f"{FAILURE_FIGURES[sc]}.png") for sc in samples]
     _write(args.out, "failures", report, figs)
+    return 0
+
+
+def _robustness(args) -> int:
+    _check(args)
+    from occtrack.pfuclt.experiment_plots import plot_robustness
+    from occtrack.pfuclt.experiment_robustness import RobustnessSettings, markdown_tables, run_count, run_robustness
+
+    s = RobustnessSettings(
+        robots=args.robots,
+        datasets=args.datasets,
+        duration=args.duration,
+        particles=args.particles,
+        seed=args.seed,
+        methods=args.methods,
+        sweeps=args.sweeps,
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(run_count(s), "pfuclt-robustness", not args.no_progress)
+    try:
+        report = run_robustness(s, bar)
+    finally:
+        bar.close()
+    figs = [plot_robustness(name, data, args.out / f"robustness_{name}.png") for name, data in report["sweeps"].items()]
+    (args.out / "robustness.md").write_text(markdown_tables(report), encoding="utf-8")
+    _write(args.out, "robustness", report, figs)
     return 0
