@@ -51,10 +51,10 @@ from occtrack.pfuclt.diagnostics import RunDiagnostics
 from occtrack.pfuclt.estimator import StepInput, StepResult
 from occtrack.pfuclt.likelihood import (
     landmark_mahalanobis,
+    landmark_terms,
     object_loglik_matrix,
     object_loglik_pairs,
     object_mahalanobis_pairs,
-    per_robot_sum,
 )
 from occtrack.pfuclt.messages import MessageBuffer
 from occtrack.pfuclt.motion import sample_odometry, team_alphas, wrap_angle
@@ -197,8 +197,10 @@ class PFUCLT:
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """Poses (N, 3) and object position (3,): mean of the (equally weighted) particles,
         circular mean for theta."""
-        est = self.robots.mean(axis=0)
-        est[:, 2] = np.arctan2(np.sin(self.robots[..., 2]).mean(axis=0), np.cos(self.robots[..., 2]).mean(axis=0))
+        M = self.robots.shape[0]
+        est = np.add.reduce(self.robots, axis=0) / M  # np.mean's overhead is most of its cost here
+        heading = self.robots[..., 2]
+        est[:, 2] = np.arctan2(np.add.reduce(np.sin(heading), axis=0), np.add.reduce(np.cos(heading), axis=0))
         return est, self.object.estimate()
 
     def _landmark_weights(self, inp: StepInput) -> np.ndarray:
@@ -212,11 +214,9 @@ class PFUCLT:
         observer, z, cov = inp.landmark_observer, inp.landmark_z, inp.landmark_cov
 
         def weigh():
-            d2 = landmark_mahalanobis(self.robots, observer, lm_xy, z, cov)
-            ll = -0.5 * d2 if cut is None else robust_loglik(d2.T, cut).T
-            return d2, ll, per_robot_sum(ll, observer, N)
+            return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
 
-        d2, ll, logw = weigh()
+        h, d2, logw = weigh()
         k = int(round(s.robot_recovery_fraction * self.robots.shape[0]))
         if s.robot_recovery == RobotRecovery.LANDMARKS and k:
             reset = False
@@ -242,10 +242,10 @@ class PFUCLT:
                     self._suspect_count[n] = 0
                     reset = True
             if reset:
-                d2, ll, logw = weigh()
+                h, d2, logw = weigh()
         # Diagnostics: an observation is an outlier when its likelihood, averaged over the
         # sub-particles, is below the outlier density (the mixture's posterior favours it).
-        nu, S = landmark_innovations(self.robots, observer, lm_xy, z, cov)
+        nu, S = landmark_innovations(h, z, cov)
         outlier = np.zeros(len(observer), dtype=bool)
         if cut is not None:
             far, _ = outliers_by_moments(nu, S, self.outliers.landmark_log_odds())

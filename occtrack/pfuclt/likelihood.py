@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectLikelihood, values
+from occtrack.pfuclt.kernels import compiled
 from occtrack.pfuclt.robust import robust_loglik
 
 OBJECT_LIKELIHOODS = values(ObjectLikelihood)
@@ -34,24 +35,72 @@ def _combine(per_robot: np.ndarray, combine: ObjectLikelihood) -> np.ndarray:
     raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
 
 
-def landmark_mahalanobis(
-    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray
-) -> np.ndarray:
-    """(M, K) Mahalanobis distances squared of K landmark observations from every sub-particle.
+def landmark_predictions(robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray) -> np.ndarray:
+    """(M, K, 2) predicted observations ``R(theta)^T (l - p)`` of K landmarks from every sub-particle.
 
-    ``robots`` (M, N, 3) robot sub-particles; for K landmark observations: ``observer`` (K,)
-    robot index n of the observer, ``lm_xy`` (K, 2) the landmark's map position, ``z`` (K, 2)
-    the measured position in the robot frame, ``cov`` (K, 3) = (var_x, var_y, cov_xy).
+    ``robots`` (M, N, 3) robot sub-particles; ``observer`` (K,) robot index n of each observer,
+    ``lm_xy`` (K, 2) the landmark's map position.
     """
     p = robots[:, observer, :]  # (M, K, 3)
     rx = lm_xy[:, 0] - p[..., 0]
     ry = lm_xy[:, 1] - p[..., 1]
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    ex = z[:, 0] - (c * rx + s * ry)  # expected observation is R(theta)^T (l - p)
-    ey = z[:, 1] - (c * ry - s * rx)
+    h = np.empty(p.shape[:2] + (2,))
+    h[..., 0] = c * rx + s * ry
+    h[..., 1] = c * ry - s * rx
+    return h
+
+
+def mahalanobis_2d(h: np.ndarray, z: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """(M, K) Mahalanobis distances squared of observations ``z`` (K, 2) with covariances ``cov``
+    (K, 3) = (var_x, var_y, cov_xy) from predictions ``h`` (M, K, 2)."""
+    ex = z[:, 0] - h[..., 0]
+    ey = z[:, 1] - h[..., 1]
     vx, vy, cxy = cov[:, 0], cov[:, 1], cov[:, 2]
     det = vx * vy - cxy * cxy
     return (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / det
+
+
+def landmark_mahalanobis(
+    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray
+) -> np.ndarray:
+    """(M, K) Mahalanobis distances squared of K landmark observations from every sub-particle.
+
+    Arguments as :func:`landmark_predictions`, with ``z`` (K, 2) the measured position in the
+    robot frame and ``cov`` (K, 3) = (var_x, var_y, cov_xy).
+    """
+    return mahalanobis_2d(landmark_predictions(robots, observer, lm_xy), z, cov)
+
+
+def landmark_terms(
+    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray, cut=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Line 13 and what it is made of: predictions h (M, K, 2), Mahalanobis distances squared
+    d2 (M, K) and the log weights (M, N) of :func:`landmark_loglik` (with the outlier mixture
+    when ``cut`` (K,) is given). One compiled pass with numba (:mod:`occtrack.pfuclt.kernels`),
+    else :func:`landmark_terms_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return landmark_terms_numpy(robots, observer, lm_xy, z, cov, cut)
+    robust = cut is not None
+    return kernels.landmark_terms(
+        np.ascontiguousarray(robots),
+        np.ascontiguousarray(observer, dtype=np.int64),
+        np.ascontiguousarray(lm_xy, dtype=np.float64),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(cov, dtype=np.float64),
+        np.ascontiguousarray(cut if robust else np.zeros(len(observer)), dtype=np.float64),
+        robust,
+        robots.shape[1],
+    )
+
+
+def landmark_terms_numpy(robots, observer, lm_xy, z, cov, cut=None):
+    """:func:`landmark_terms` in numpy."""
+    h = landmark_predictions(robots, observer, lm_xy)
+    d2 = mahalanobis_2d(h, z, cov)
+    ll = -0.5 * d2 if cut is None else robust_loglik(d2.T, cut).T
+    return h, d2, per_robot_sum(ll, observer, robots.shape[1])
 
 
 def per_robot_sum(values: np.ndarray, observer: np.ndarray, robots: int) -> np.ndarray:
@@ -180,6 +229,7 @@ def object_loglik_matrix(
     F[:, 5] = o[:, 1] * o[:, 1]
     F[:, 6] = o[:, 2]
     F[:, 7] = o[:, 2] * o[:, 2]
+    Gs *= -0.5  # on the (M, 8) coefficients, not the (M, M) product
     if not per_robot:
-        return -0.5 * (Gs[0] @ F.T)
-    return _combine(-0.5 * (Gs @ F.T), ObjectLikelihood.SUM)
+        return Gs[0] @ F.T
+    return _combine(Gs @ F.T, ObjectLikelihood.SUM)

@@ -22,6 +22,7 @@ from collections import deque
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectModel, OdometryModel, values
+from occtrack.pfuclt.kernels import compiled
 
 ODOMETRY_MODELS = values(OdometryModel)
 OBJECT_MODELS = values(ObjectModel)
@@ -133,8 +134,25 @@ def sample_odometry(
     """Line 7, ``sample_robot_motion_model``: predict robot sub-particles ``poses`` (M, K, 3) of K
     robots with their increments ``d`` (K, 3) (Eq. 9, one robot's line each).
 
-    ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise.
+    ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise. With
+    numba the arithmetic after the draw is one compiled loop (:mod:`occtrack.pfuclt.kernels`),
+    on the same draws: the result is that of :func:`sample_odometry_numpy`.
     """
+    kernels = compiled()
+    if kernels is None:
+        return sample_odometry_numpy(poses, d, alphas, model, rng)
+    rot1, trans, rot2 = decompose(d)
+    s1, st, s2 = (np.broadcast_to(v, rot1.shape) for v in odometry_std(rot1, trans, rot2, alphas, model))
+    e = rng.standard_normal((3,) + poses.shape[:2])  # the draws of noisy_increment, in its order
+    return kernels.odometry_step(
+        np.ascontiguousarray(poses), rot1, trans, rot2, *(np.ascontiguousarray(v) for v in (s1, st, s2)), e
+    )
+
+
+def sample_odometry_numpy(
+    poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model: OdometryModel, rng: np.random.Generator
+) -> np.ndarray:
+    """:func:`sample_odometry` in numpy."""
     rtr = noisy_increment(d, alphas, model, rng, size=(poses.shape[0],))
     return apply_rtr(poses, rtr)
 

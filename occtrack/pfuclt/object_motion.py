@@ -55,16 +55,15 @@ class ObjectDynamics:
     """Height above the ground, m, below which sub-particles are mirrored back; ``None``: no ceiling."""
 
 
-def _mirror(x: np.ndarray, v: np.ndarray, lo: float, hi: float | None) -> None:
-    """Mirror positions ``x`` (in place) back into [lo, hi] and reverse ``v`` where they crossed."""
-    below = x < lo
-    x[below] = 2.0 * lo - x[below]
-    v[below] = -v[below]
-    if hi is not None:
-        above = x > hi
-        x[above] = 2.0 * hi - x[above]
-        v[above] = -v[above]
-        np.clip(x, lo, hi, out=x)  # a step longer than the field would still be outside
+def _mirror(p: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Mirror positions ``p`` (M, 3) (in place) back into the box [lo, hi] (3,) and reverse the
+    velocity components ``v`` (M, 3) that crossed. Nothing is done when all are inside."""
+    if (p.min(axis=0) >= lo).all() and (p.max(axis=0) <= hi).all():
+        return
+    below, above = p < lo, p > hi
+    p[:] = np.where(below, 2.0 * lo - p, np.where(above, 2.0 * hi - p, p))
+    v[below | above] *= -1.0
+    np.clip(p, lo, hi, out=p)  # a step longer than the box would still be outside
 
 
 def predict_constant_velocity(
@@ -77,9 +76,8 @@ def predict_constant_velocity(
     a[:, 2] *= dynamics.vertical_accel_std
     p = position + velocity * dt + (0.5 * dt * dt) * a
     v = velocity + a * dt
-    if dynamics.field is not None:
-        x0, x1, y0, y1 = dynamics.field
-        _mirror(p[:, 0], v[:, 0], x0, x1)
-        _mirror(p[:, 1], v[:, 1], y0, y1)
-    _mirror(p[:, 2], v[:, 2], 0.0, dynamics.max_height)
+    inf = np.inf
+    x0, x1, y0, y1 = (-inf, inf, -inf, inf) if dynamics.field is None else dynamics.field
+    top = inf if dynamics.max_height is None else dynamics.max_height
+    _mirror(p, v, np.array([x0, y0, 0.0]), np.array([x1, y1, top]))
     return p, v

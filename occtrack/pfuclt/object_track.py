@@ -141,4 +141,4 @@ class ObjectTrack:
 
     def estimate(self) -> np.ndarray:
         """Mean position (3,) of the (equally weighted) sub-particles."""
-        return self.position.mean(axis=0)
+        return np.add.reduce(self.position, axis=0) / len(self.position)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from occtrack.pfuclt.kernels import compiled
+
 
 def sort_descending(robots: np.ndarray, logw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lines 16-18: sort each robot's sub-particles by descending weight, independently per robot.
@@ -17,7 +19,8 @@ def sort_descending(robots: np.ndarray, logw: np.ndarray) -> tuple[np.ndarray, n
     The sort is stable, so a robot with equal (neutral) weights keeps its order.
     """
     order = np.argsort(-logw, axis=0, kind="stable")
-    return (np.take_along_axis(robots, order[:, :, None], axis=0), np.take_along_axis(logw, order, axis=0), order)
+    columns = np.arange(logw.shape[1])  # fancy indexing: half the cost of take_along_axis here
+    return robots[order, columns], logw[order, columns], order
 
 
 def greedy_swap(ll: np.ndarray) -> np.ndarray:
@@ -26,8 +29,17 @@ def greedy_swap(ll: np.ndarray) -> np.ndarray:
     ``ll[m, j]`` is the log of the product over observing robots of the object likelihoods when
     row m's robot sub-particles are paired with object sub-particle j (as it was before any
     swap). Returns ``perm`` with ``perm[m]`` the object sub-particle placed at row m. Ties go
-    to the lowest position, as a loop with a strict ``>`` would.
+    to the lowest position, as a loop with a strict ``>`` would. Compiled with numba when it is
+    installed (:mod:`occtrack.pfuclt.kernels`), else :func:`greedy_swap_numpy`.
     """
+    kernels = compiled()
+    if kernels is not None:
+        return kernels.greedy_swap(np.ascontiguousarray(ll, dtype=np.float64))
+    return greedy_swap_numpy(ll)
+
+
+def greedy_swap_numpy(ll: np.ndarray) -> np.ndarray:
+    """:func:`greedy_swap` in numpy: one ``argmax`` per row."""
     M = ll.shape[0]
     perm = np.arange(M)
     for m in range(M):

@@ -83,11 +83,10 @@ def robust_loglik(d2: np.ndarray, cut: np.ndarray) -> np.ndarray:
 
 
 def _moments(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean (..., D) and covariance (..., D, D) over axis 0 of ``samples`` (M, ..., D)."""
-    mean = samples.mean(axis=0)
-    dev = samples - mean
-    cov = np.einsum("m...i,m...j->...ij", dev, dev) / len(samples)
-    return mean, cov
+    """Mean (K, D) and covariance (K, D, D) over axis 0 of ``samples`` (M, K, D)."""
+    mean = np.add.reduce(samples, axis=0) / len(samples)
+    dev = (samples - mean).transpose(1, 2, 0)  # (K, D, M): one batched product
+    return mean, dev @ dev.transpose(0, 2, 1) / len(samples)
 
 
 def object_innovations(
@@ -104,7 +103,8 @@ def object_innovations(
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     q = np.stack([p[..., 0] + c * z[:, 0] - s * z[:, 1], p[..., 1] + s * z[:, 0] + c * z[:, 1]], axis=-1)
     q_mean, q_cov = _moments(q)  # (J, 2), (J, 2, 2)
-    o_mean, o_cov = _moments(object_particles)  # (3,), (3, 3)
+    o_mean, o_cov = _moments(object_particles[:, None, :])
+    o_mean, o_cov = o_mean[0], o_cov[0]  # (3,), (3, 3)
     nu = np.column_stack([q_mean - o_mean[:2], z[:, 2] - o_mean[2]])
     heading = np.arctan2(s.mean(axis=0), c.mean(axis=0))
     ch, sh = np.cos(heading), np.sin(heading)
@@ -119,17 +119,13 @@ def object_innovations(
     return nu, S
 
 
-def landmark_innovations(
-    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def landmark_innovations(h: np.ndarray, z: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Innovations of K landmark observations in the observer's frame: ``nu`` (K, 2), ``S`` (K, 2, 2).
 
-    ``nu = z - mean_m h(x_m)``, ``S = Cov_m h(x_m) + Q`` over the observer's sub-particles.
+    ``h`` (M, K, 2) are the observations predicted by the observer's sub-particles
+    (:func:`occtrack.pfuclt.likelihood.landmark_predictions`), ``z`` (K, 2) the measured ones,
+    ``cov`` (K, 3) their covariances: ``nu = z - mean_m h_m``, ``S = Cov_m h_m + Q``.
     """
-    p = robots[:, observer, :]
-    rx, ry = lm_xy[:, 0] - p[..., 0], lm_xy[:, 1] - p[..., 1]
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    h = np.stack([c * rx + s * ry, c * ry - s * rx], axis=-1)  # (M, K, 2)
     h_mean, S = _moments(h)
     S[:, 0, 0] += cov[:, 0]
     S[:, 1, 1] += cov[:, 1]
@@ -140,7 +136,17 @@ def landmark_innovations(
 
 def nis(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Normalised innovation squared ``nu^T S^-1 nu`` per row: (K,)."""
+    if nu.shape[1] == 2:  # closed form: numpy's batched solve costs more than it computes here
+        a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+        x, y = nu[:, 0], nu[:, 1]
+        return (c * x * x - 2.0 * b * x * y + a * y * y) / (a * c - b * b)
     return np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+
+
+def _logdet(S: np.ndarray) -> np.ndarray:
+    if S.shape[1] == 2:
+        return np.log(S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0])
+    return np.linalg.slogdet(S)[1]
 
 
 def outliers_by_marginal(d2: np.ndarray, cut: np.ndarray) -> np.ndarray:
@@ -169,5 +175,4 @@ def outliers_by_moments(nu: np.ndarray, S: np.ndarray, log_odds: float) -> tuple
     when both estimates do.
     """
     d2 = nis(nu, S)
-    _, logdet = np.linalg.slogdet(S)
-    return 0.5 * d2 + 0.5 * (nu.shape[1] * LOG_2PI + logdet) > log_odds, d2
+    return 0.5 * d2 + 0.5 * (nu.shape[1] * LOG_2PI + _logdet(S)) > log_odds, d2
