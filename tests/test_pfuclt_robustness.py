@@ -155,13 +155,19 @@ def _understate(ds, factor):
 
 
 def test_diagnostics_show_a_mismatch_between_stated_and_true_noise():
-    """True stated noise: landmark NIS near its chi-square mean 2, almost no outliers. Noise
-    stated 3 times too small (variances / 9): the NIS, the outlier fraction and the robot resets
-    jump, the effective sample size falls (measured: NIS median 1.41 -> 11.4, outliers 0 -> 26 %,
-    resets 0 -> 25-38 per robot, ESS median 69 -> 4 of 250)."""
+    """Noise stated 3 times too small (variances / 9). By default the filter learns a factor on
+    the stated variances per robot (``noise_scale``): about 9 (measured 8.2-14), against 1-1.4
+    with the true noise. With that off (Algorithm 1's stated noise as it is), the NIS, the
+    outlier fraction and the robot resets jump and the effective sample size falls (measured:
+    landmark NIS median 1.41 -> 11.4, outliers 0 -> 26 %, resets 0 -> 25-38 per robot, ESS
+    median 69 -> 4 of 250)."""
     ds = generate(GeneratorSettings(robots=3, duration=20.0), np.random.default_rng(8))
-    right = run_method(ds, "pfuclt", 0).info["diagnostics"]
-    wrong = run_method(_understate(ds, 9.0), "pfuclt", 0).info["diagnostics"]
+    learnt = run_method(ds, "pfuclt", 0).info["diagnostics"]["noise_scale"]
+    learnt_wrong = run_method(_understate(ds, 9.0), "pfuclt", 0).info["diagnostics"]["noise_scale"]
+    assert max(learnt.values()) < 2.0 and 5.0 < min(learnt_wrong.values()) and max(learnt_wrong.values()) < 20.0
+    fixed = {"noise_scale_rate": 0.0}
+    right = run_method(ds, "pfuclt", 0, filter_options=fixed).info["diagnostics"]
+    wrong = run_method(_understate(ds, 9.0), "pfuclt", 0, filter_options=fixed).info["diagnostics"]
     assert 1.5 < right["landmark_nis_mean"] < 3.0 and right["outlier_fraction"]["landmark"] < 0.01
     assert 1.0 < right["landmark_nis_median"] < 1.8  # chi-square(2) median 1.39
     assert sum(right["robot_resets"].values()) <= 3
@@ -169,3 +175,31 @@ def test_diagnostics_show_a_mismatch_between_stated_and_true_noise():
     assert wrong["outlier_fraction"]["landmark"] > 0.03
     assert min(wrong["robot_resets"].values()) > 10
     assert wrong["effective_sample_size_median"] < 0.3 * right["effective_sample_size_median"]
+
+
+@pytest.mark.parametrize(
+    "k2, outliers, expected", [(1.0, 0.0, 1.0), (9.0, 0.0, 9.0), (1.0, 0.2, 1.4), (16.0, 0.0, 16.0)]
+)
+def test_noise_scale_tracks_the_nis_median(k2, outliers, expected):
+    """NIS of a sensor with variances k2 times the stated ones is k2 chi-square(2) / lambda; the
+    tracker settles where its median is chi-square(2)'s: lambda = k2 (>= 1). Gross outliers
+    (NIS huge) shift it only to the quantile that leaves them out: 1.4 for 20 %."""
+    from occtrack.pfuclt.noise_scale import NoiseScale
+
+    rng = np.random.default_rng(9)
+    tracker = NoiseScale(1, rate=0.02, max_scale=100.0)
+    history = []
+    for _ in range(6000):
+        nis = k2 * rng.chisquare(2, 3) / tracker.scale[0]
+        nis[rng.random(3) < outliers] = 1e4
+        tracker.update(np.zeros(3, dtype=np.int64), nis)
+        history.append(tracker.scale[0])
+    assert np.median(history[3000:]) == pytest.approx(expected, rel=0.15)
+
+
+def test_noise_scale_finds_the_teammate_worse_than_stated():
+    """--biased-robot 2: its factor grows to about its true / stated variance ratio (the extra
+    0.3 m std over the stated 0.08 m: 15), the others stay near 1."""
+    ds = generate(GeneratorSettings(robots=3, duration=20.0, biased_robot=2), np.random.default_rng(12))
+    scale = run_method(ds, "pfuclt", 0).info["diagnostics"]["noise_scale"]
+    assert scale["2"] > 6.0 and scale["1"] < 2.0 and scale["3"] < 2.0, scale

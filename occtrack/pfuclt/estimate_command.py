@@ -146,6 +146,21 @@ def register(subparsers) -> None:
         help="outliers are uniform within this distance of the observer, m (default 4)",
     )
     e.add_argument(
+        "--noise-scale-rate",
+        type=float,
+        default=0.05,
+        metavar="STEP",
+        help="step, in log, of each robot's factor on its stated variances, learnt from its landmarks' NIS; "
+        "0 uses the stated variances as they are (default 0.05)",
+    )
+    e.add_argument(
+        "--noise-scale-max",
+        type=float,
+        default=100.0,
+        metavar="K",
+        help="largest factor on a robot's stated variances (default 100)",
+    )
+    e.add_argument(
         "--outlier-height",
         type=float,
         default=2.0,
@@ -224,6 +239,8 @@ def run_estimate(args) -> int:
         outlier_probability=args.outlier_probability,
         outlier_range=args.outlier_range,
         outlier_height=args.outlier_height,
+        noise_scale_rate=args.noise_scale_rate,
+        noise_scale_max=args.noise_scale_max,
         resampling=args.resampling,
         recovery=args.recovery,
         robot_recovery=args.robot_recovery,

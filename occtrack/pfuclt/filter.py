@@ -18,8 +18,10 @@ arrived for that time (the estimator never assumes all robots' data arrived):
    constant velocity by default, :mod:`occtrack.pfuclt.object_track`);
 3. if no observation arrived, the iteration ends here (predict only, weights unchanged);
 4. lines 11-15: each robot's sub-particles are weighted by its own landmark observations
-   (Eq. 13, Property 3), each through the outlier mixture of :mod:`occtrack.pfuclt.robust`; a
-   robot that saw no landmark keeps neutral weights. A robot whose best sub-particle explains
+   (Eq. 13, Property 3), each through the outlier mixture of :mod:`occtrack.pfuclt.robust`, with
+   the robot's stated variances times a factor learnt from its landmarks
+   (:mod:`occtrack.pfuclt.noise_scale`, for a sensor worse than stated); a robot that saw no
+   landmark keeps neutral weights. A robot whose best sub-particle explains
    most of its landmarks badly is lost (after a communication or vision failure, paper VI-B):
    part of its sub-particles is first redrawn from those observations
    (:mod:`occtrack.pfuclt.relocalise`, our choice; ``robot_recovery="none"`` turns it off);
@@ -58,6 +60,7 @@ from occtrack.pfuclt.likelihood import (
 )
 from occtrack.pfuclt.messages import MessageBuffer
 from occtrack.pfuclt.motion import sample_odometry, team_alphas, wrap_angle
+from occtrack.pfuclt.noise_scale import NoiseScale
 from occtrack.pfuclt.object_track import ObjectTrack
 from occtrack.pfuclt.rearrange import greedy_swap, sort_descending
 from occtrack.pfuclt.relocalise import better_poses, reset_poses, suspect_robots
@@ -111,6 +114,8 @@ class PFUCLT:
         self._messages = MessageBuffer()
         self._vouched = np.zeros(N, dtype=bool)
         """Robots whose landmark observations of this iteration agree with their sub-particles."""
+        self.noise = NoiseScale(N, settings.noise_scale_rate, settings.noise_scale_max)
+        """Per-robot factors on the stated observation variances (:mod:`occtrack.pfuclt.noise_scale`)."""
         self._suspect_count = np.zeros(N, dtype=np.int64)
         """Consecutive iterations with landmarks at which each robot was suspect of being lost."""
 
@@ -135,7 +140,9 @@ class PFUCLT:
 
     def summary_diagnostics(self) -> dict:
         """``summary.json["diagnostics"]`` of the run so far."""
-        return self.diagnostics.summary(self.robot_ids, self.object.resets, self.object.reacquisitions)
+        out = self.diagnostics.summary(self.robot_ids, self.object.resets, self.object.reacquisitions)
+        out["noise_scale"] = {str(r): float(v) for r, v in zip(self.robot_ids, self.noise.scale, strict=True)}
+        return out
 
     # ------------------------------------------------------------------ prediction
 
@@ -210,8 +217,9 @@ class PFUCLT:
         if len(inp.landmark_observer) == 0:
             return np.zeros((self.robots.shape[0], N))
         lm_xy = self._landmark_xy(inp.landmark_id)
-        cut = self.outliers.landmark_cut(inp.landmark_cov) if self.outliers.enabled else None
-        observer, z, cov = inp.landmark_observer, inp.landmark_z, inp.landmark_cov
+        observer, z = inp.landmark_observer, inp.landmark_z
+        cov = inp.landmark_cov * self.noise.scale[observer][:, None]  # learnt factor on the stated noise
+        cut = self.outliers.landmark_cut(cov) if self.outliers.enabled else None
 
         def weigh():
             return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
@@ -251,7 +259,9 @@ class PFUCLT:
             far, _ = outliers_by_moments(nu, S, self.outliers.landmark_log_odds())
             if far.any():
                 outlier = far & outliers_by_marginal(d2.T, cut)
-        self.diagnostics.landmarks(nis(nu, S), outlier)
+        landmark_nis = nis(nu, S)
+        self.diagnostics.landmarks(landmark_nis, outlier)
+        self.noise.update(observer, landmark_nis)
         # A robot's pose is vouched for when most of its landmark observations agree with it.
         inliers = np.bincount(observer, weights=~outlier, minlength=N)
         self._vouched = (inliers >= 1) & (inliers > np.bincount(observer, weights=outlier, minlength=N))
@@ -269,7 +279,8 @@ class PFUCLT:
         s, obj = self.settings, self.object
         if obj.needs_redraw(t):
             self._redraw_object(inp)
-        observer, z, var = inp.object_observer, inp.object_z, inp.object_var
+        observer, z = inp.object_observer, inp.object_z
+        var = inp.object_var * self.noise.scale[observer][:, None]
         nu, S = object_innovations(self.robots, obj.position, observer, z, var)
         cut = self.outliers.object_cut(var) if self.outliers.enabled else None
         far, d2 = outliers_by_moments(nu, S, self.outliers.object_log_odds() if cut is not None else np.inf)

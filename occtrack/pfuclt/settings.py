@@ -71,6 +71,11 @@ class FilterSettings:
     """Outliers are uniform within this distance of the observer, m."""
     outlier_height: float = 2.0
     """An object outlier's height is uniform in [0, this], m."""
+    noise_scale_rate: float = 0.05
+    """Step, in log, of the per-robot factor on the stated variances learnt from the landmarks'
+    NIS (:mod:`occtrack.pfuclt.noise_scale`); 0: the stated variances as they are."""
+    noise_scale_max: float = 100.0
+    """Largest factor on a robot's stated variances (10 times the stated std)."""
     resampling: Resampling = Resampling.LOW_VARIANCE
     """``low-variance`` (paper's suggestion), ``multinomial``, or ``keep-best-half`` (authors'
     code: the best half of the rows is kept as is, the other half drawn multinomially)."""
@@ -131,6 +136,8 @@ class FilterSettings:
         for name in ("accel_std", "vertical_accel_std"):
             if getattr(self, name) is not None and not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if not (self.noise_scale_rate >= 0.0 and self.noise_scale_max >= 1.0):
+            raise ValueError("noise_scale_rate must be >= 0 and noise_scale_max >= 1")
         if self.object_lost_iterations < 0:
             raise ValueError(f"object_lost_iterations must be >= 0, got {self.object_lost_iterations}")
         if not self.object_velocity_std >= 0.0:
