@@ -204,7 +204,7 @@ def plot_robustness(sweep: str, data: dict, path: Path) -> Path:
                 ax.plot(labels, values, "o-", color=COLORS.get(m), label=m)
             ax.set_yscale("log")
             ax.set_ylabel(what)
-            ax.set_xlabel(data["parameter"])
+            ax.set_xlabel(data.get("axis", data["parameter"]))
             ax.set_title(f"{sweep}, N = {n}")
             ax.grid(alpha=0.3, which="both")
         axes[i, 0].legend(fontsize=8)

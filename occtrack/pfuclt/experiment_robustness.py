@@ -128,10 +128,17 @@ def run_robustness(s: RobustnessSettings, progress=lambda: None):
                         entry["robot_error_biased_median_m"] = _pooled(p["biased"])
                     row["methods"][method] = entry
                 rows.append(row)
-        report["sweeps"][sweep] = {"parameter": _PARAMETERS[sweep], "results": rows}
+        report["sweeps"][sweep] = {"parameter": _PARAMETERS[sweep], "axis": AXES[sweep], "results": rows}
     return report
 
 
+#: Short axis labels of the figures.
+AXES = {
+    "acceleration": "acceleration std given, m/s^2 (true 2)",
+    "outliers": "gross outlier fraction",
+    "odometry": "factor on the true alphas given",
+    "biased": "biased teammate (0: none)",
+}
 _PARAMETERS = {
     "acceleration": "acceleration std given to the filters, m/s^2 (true: settings.true_accel)",
     "outliers": "fraction of observations that are gross outliers",
@@ -149,7 +156,7 @@ def markdown_tables(report: dict) -> str:
         lines.append(f"**{sweep}** ({data['parameter']})\n")
         lines.append("| N | value | " + " | ".join(f"{m} robots / object (cm)" for m in methods) + " |")
         lines.append("| --- | --- | " + " | ".join("---" for _ in methods) + " |")
-        for row in rows:
+        for row in sorted(rows, key=lambda r: r["robots"]):  # stable: each N's values in sweep order
             cells = []
             for m in methods:
                 e = row["methods"][m]

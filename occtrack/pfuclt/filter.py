@@ -224,7 +224,7 @@ class PFUCLT:
         def weigh():
             return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
 
-        h, d2, logw = weigh()
+        d2, logw, h_mean, h_cov = weigh()
         k = int(round(s.robot_recovery_fraction * self.robots.shape[0]))
         if s.robot_recovery == RobotRecovery.LANDMARKS and k:
             reset = False
@@ -250,10 +250,10 @@ class PFUCLT:
                     self._suspect_count[n] = 0
                     reset = True
             if reset:
-                h, d2, logw = weigh()
+                d2, logw, h_mean, h_cov = weigh()
         # Diagnostics: an observation is an outlier when its likelihood, averaged over the
         # sub-particles, is below the outlier density (the mixture's posterior favours it).
-        nu, S = landmark_innovations(h, z, cov)
+        nu, S = landmark_innovations(h_mean, h_cov, z, cov)
         outlier = np.zeros(len(observer), dtype=bool)
         if cut is not None:
             far, _ = outliers_by_moments(nu, S, self.outliers.landmark_log_odds())

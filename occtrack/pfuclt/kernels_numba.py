@@ -44,24 +44,28 @@ def odometry_step(poses, rot1, trans, rot2, s1, st, s2, e):
 
 @numba.njit(cache=True)
 def landmark_terms(robots, observer, lm_xy, z, cov, cut, robust, N):
-    """:func:`occtrack.pfuclt.likelihood.landmark_predictions`, the Mahalanobis distances and line
-    13's per-robot sums (with the outlier mixture when ``robust``) in one pass: h (M, K, 2),
-    d2 (M, K), logw (M, N). The heading's cosine and sine are taken once per sub-particle."""
+    """:func:`occtrack.pfuclt.likelihood.landmark_terms` in one pass: d2 (M, K), logw (M, N) and the
+    mean (K, 2) and covariance (K, 2, 2) over the sub-particles of the predicted observations.
+    The heading's cosine and sine are taken once per sub-particle."""
     M, K = robots.shape[0], observer.shape[0]
     cs = np.empty((M, N, 2))
     for m in range(M):
         for n in range(N):
             cs[m, n, 0], cs[m, n, 1] = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
-    h = np.empty((M, K, 2))
     d2 = np.empty((M, K))
     logw = np.zeros((M, N))
+    sums = np.zeros((K, 5))  # hx, hy, hx^2, hx hy, hy^2
     for m in range(M):
         for k in range(K):
             n = observer[k]
             c, s = cs[m, n, 0], cs[m, n, 1]
             rx, ry = lm_xy[k, 0] - robots[m, n, 0], lm_xy[k, 1] - robots[m, n, 1]
             hx, hy = c * rx + s * ry, c * ry - s * rx
-            h[m, k, 0], h[m, k, 1] = hx, hy
+            sums[k, 0] += hx
+            sums[k, 1] += hy
+            sums[k, 2] += hx * hx
+            sums[k, 3] += hx * hy
+            sums[k, 4] += hy * hy
             ex, ey = z[k, 0] - hx, z[k, 1] - hy
             vx, vy, cxy = cov[k, 0], cov[k, 1], cov[k, 2]
             q = (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / (vx * vy - cxy * cxy)
@@ -72,4 +76,12 @@ def landmark_terms(robots, observer, lm_xy, z, cov, cut, robust, N):
                 hi, lo = (a, b) if a > b else (b, a)
                 a = hi + np.log1p(np.exp(lo - hi))
             logw[m, n] += a
-    return h, d2, logw
+    mean = np.empty((K, 2))
+    spread = np.empty((K, 2, 2))
+    for k in range(K):
+        mx, my = sums[k, 0] / M, sums[k, 1] / M
+        mean[k, 0], mean[k, 1] = mx, my
+        spread[k, 0, 0] = sums[k, 2] / M - mx * mx
+        spread[k, 0, 1] = spread[k, 1, 0] = sums[k, 3] / M - mx * my
+        spread[k, 1, 1] = sums[k, 4] / M - my * my
+    return d2, logw, mean, spread

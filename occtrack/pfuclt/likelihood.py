@@ -74,11 +74,13 @@ def landmark_mahalanobis(
 
 def landmark_terms(
     robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray, cut=None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Line 13 and what it is made of: predictions h (M, K, 2), Mahalanobis distances squared
-    d2 (M, K) and the log weights (M, N) of :func:`landmark_loglik` (with the outlier mixture
-    when ``cut`` (K,) is given). One compiled pass with numba (:mod:`occtrack.pfuclt.kernels`),
-    else :func:`landmark_terms_numpy`."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Line 13 and what it is made of, for K landmark observations: the Mahalanobis distances
+    squared d2 (M, K), the log weights (M, N) of :func:`landmark_loglik` (with the outlier
+    mixture when ``cut`` (K,) is given), and the mean (K, 2) and covariance (K, 2, 2) over the
+    sub-particles of the predicted observations (for the innovations,
+    :func:`occtrack.pfuclt.robust.landmark_innovations`). One compiled pass with numba
+    (:mod:`occtrack.pfuclt.kernels`), else :func:`landmark_terms_numpy`."""
     kernels = compiled()
     if kernels is None:
         return landmark_terms_numpy(robots, observer, lm_xy, z, cov, cut)
@@ -100,7 +102,9 @@ def landmark_terms_numpy(robots, observer, lm_xy, z, cov, cut=None):
     h = landmark_predictions(robots, observer, lm_xy)
     d2 = mahalanobis_2d(h, z, cov)
     ll = -0.5 * d2 if cut is None else robust_loglik(d2.T, cut).T
-    return h, d2, per_robot_sum(ll, observer, robots.shape[1])
+    mean = np.add.reduce(h, axis=0) / len(h)
+    dev = (h - mean).transpose(1, 2, 0)
+    return d2, per_robot_sum(ll, observer, robots.shape[1]), mean, dev @ dev.transpose(0, 2, 1) / len(h)
 
 
 def per_robot_sum(values: np.ndarray, observer: np.ndarray, robots: int) -> np.ndarray:

@@ -119,14 +119,17 @@ def object_innovations(
     return nu, S
 
 
-def landmark_innovations(h: np.ndarray, z: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def landmark_innovations(
+    h_mean: np.ndarray, h_cov: np.ndarray, z: np.ndarray, cov: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Innovations of K landmark observations in the observer's frame: ``nu`` (K, 2), ``S`` (K, 2, 2).
 
-    ``h`` (M, K, 2) are the observations predicted by the observer's sub-particles
-    (:func:`occtrack.pfuclt.likelihood.landmark_predictions`), ``z`` (K, 2) the measured ones,
-    ``cov`` (K, 3) their covariances: ``nu = z - mean_m h_m``, ``S = Cov_m h_m + Q``.
+    ``h_mean`` (K, 2) and ``h_cov`` (K, 2, 2) are the mean and covariance of the observations
+    predicted by the observer's sub-particles (:func:`occtrack.pfuclt.likelihood.landmark_terms`),
+    ``z`` (K, 2) the measured ones, ``cov`` (K, 3) their covariances: ``nu = z - h_mean``,
+    ``S = h_cov + Q``.
     """
-    h_mean, S = _moments(h)
+    S = h_cov.copy()
     S[:, 0, 0] += cov[:, 0]
     S[:, 1, 1] += cov[:, 1]
     S[:, 0, 1] += cov[:, 2]
