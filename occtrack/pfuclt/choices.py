@@ -24,12 +24,16 @@ class OdometryModel(StrEnum):
 
 
 class ObjectModel(StrEnum):
-    """``sample_object_motion_model`` (Algorithm 1 line 9); also the EKF's object state."""
+    """``sample_object_motion_model`` (Algorithm 1 line 9); the EKF takes the first two."""
 
-    RANDOM_ACCELERATION = "random-acceleration"
-    """Zero-mean Gaussian acceleration, no velocity (paper Section V, simulation)."""
     CONSTANT_VELOCITY = "constant-velocity"
-    """Regressed velocity plus Gaussian acceleration (paper Section VI, real robots)."""
+    """Constant velocity with white acceleration, the velocity in each object sub-particle
+    (paper Section VI's model; the default; :mod:`occtrack.pfuclt.object_motion`)."""
+    RANDOM_ACCELERATION = "random-acceleration"
+    """Zero-mean Gaussian acceleration on the position, no velocity (paper Section V, simulation)."""
+    REGRESSED_VELOCITY = "regressed-velocity"
+    """One velocity for all sub-particles, regressed over the last estimates, plus Gaussian
+    acceleration (paper Section VI's implementation; the authors' code had it once)."""
 
 
 class Resampling(StrEnum):
@@ -66,6 +70,15 @@ class RobotRecovery(StrEnum):
     """Redraw part of its sub-particles from its landmark observations."""
     NONE = "none"
     """Algorithm 1 only."""
+
+
+class StatedNoise(StrEnum):
+    """Which observation variances the generator writes (``generate-dataset --stated-noise``)."""
+
+    TRUE = "true"
+    """The variances of the noise that was drawn."""
+    PAPER = "paper"
+    """The paper's stated sigma^2 = 0.64 m^2 on x and y and 0.25 m^2 on z (Section V)."""
 
 
 class Fusion(StrEnum):

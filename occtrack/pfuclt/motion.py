@@ -3,7 +3,9 @@
 Odometry arrives as a body-frame pose increment (dx, dy, dtheta) since the previous odometry
 row. It is decomposed as in Probabilistic Robotics (Thrun et al. 2005, Table 5.6):
 ``rot1 = atan2(dy, dx)``, ``trans = |(dx, dy)|``, ``rot2 = dtheta - rot1``, and each robot
-sub-particle draws its own noisy (rot1, trans, rot2).
+sub-particle draws its own noisy (rot1, trans, rot2). A step backwards (dx < 0) is a
+translation of negative sign, not a half turn: ``rot1 = atan2(-dy, -dx)``, ``trans = -|(dx, dy)|``
+(see :func:`decompose`).
 
 Two noise models are offered (:class:`~occtrack.pfuclt.choices.OdometryModel`):
 
@@ -20,6 +22,7 @@ from collections import deque
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectModel, OdometryModel, values
+from occtrack.pfuclt.kernels import compiled
 
 ODOMETRY_MODELS = values(OdometryModel)
 OBJECT_MODELS = values(ObjectModel)
@@ -39,15 +42,23 @@ MIN_TRANS = 1e-3
 def decompose(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split body-frame increments (..., 3) into (rot1, trans, rot2) of Table 5.6.
 
+    ``trans`` carries the sign of the step: a step with dx < 0 (backwards) has
+    ``rot1 = atan2(-dy, -dx)`` in (-pi/2, pi/2] and ``trans = -|(dx, dy)|``. Taking atan2 of a
+    backward step instead gives rot1 near +-pi and rot2 near -+pi: the same pose change, but
+    Table 5.6's rot1- and rot2-proportional noise then spreads the heading by tens of mrad per
+    step (a real odometry row of 12 mm with 6 mm noise is backwards 2 % of the time).
+
     For a rotation in place, atan2 of a noise-sized (dx, dy) is an arbitrary angle and would
     put a large spurious rot1 (and rot1-proportional noise) on every sub-particle, so below
     :data:`MIN_TRANS` the rotation is all in rot2 (as ROS amcl does).
     """
     d = np.asarray(d, dtype=float)
-    trans = np.hypot(d[..., 0], d[..., 1])
-    rot1 = np.where(trans >= MIN_TRANS, np.arctan2(d[..., 1], d[..., 0]), 0.0)
+    backward = d[..., 0] < 0.0
+    sign = np.where(backward, -1.0, 1.0)
+    length = np.hypot(d[..., 0], d[..., 1])
+    rot1 = np.where(length >= MIN_TRANS, np.arctan2(sign * d[..., 1], sign * d[..., 0]), 0.0)
     rot2 = wrap_angle(d[..., 2] - rot1)
-    return rot1, trans, rot2
+    return rot1, sign * length, rot2
 
 
 def compose(rot1: np.ndarray, trans: np.ndarray, rot2: np.ndarray) -> np.ndarray:
@@ -70,7 +81,11 @@ def team_alphas(meta, robot_ids, model: OdometryModel, alphas=None) -> np.ndarra
 
 
 def odometry_std(rot1, trans, rot2, alphas: np.ndarray, model: OdometryModel = OdometryModel.VARIANCE):
-    """Noise standard deviations of (rot1, trans, rot2); ``alphas`` (..., 4) broadcasts."""
+    """Noise standard deviations of (rot1, trans, rot2); ``alphas`` (..., 4) broadcasts.
+
+    They depend on the length of the step, not its sign (``trans`` < 0 is a step backwards).
+    """
+    trans = np.abs(trans)
     a = np.asarray(alphas, dtype=float)
     a1, a2, a3, a4 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     if model == OdometryModel.VARIANCE:
@@ -119,8 +134,25 @@ def sample_odometry(
     """Line 7, ``sample_robot_motion_model``: predict robot sub-particles ``poses`` (M, K, 3) of K
     robots with their increments ``d`` (K, 3) (Eq. 9, one robot's line each).
 
-    ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise.
+    ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise. With
+    numba the arithmetic after the draw is one compiled loop (:mod:`occtrack.pfuclt.kernels`),
+    on the same draws: the result is that of :func:`sample_odometry_numpy`.
     """
+    kernels = compiled()
+    if kernels is None:
+        return sample_odometry_numpy(poses, d, alphas, model, rng)
+    rot1, trans, rot2 = decompose(d)
+    s1, st, s2 = (np.broadcast_to(v, rot1.shape) for v in odometry_std(rot1, trans, rot2, alphas, model))
+    e = rng.standard_normal((3,) + poses.shape[:2])  # the draws of noisy_increment, in its order
+    return kernels.odometry_step(
+        np.ascontiguousarray(poses), rot1, trans, rot2, *(np.ascontiguousarray(v) for v in (s1, st, s2)), e
+    )
+
+
+def sample_odometry_numpy(
+    poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model: OdometryModel, rng: np.random.Generator
+) -> np.ndarray:
+    """:func:`sample_odometry` in numpy."""
     rtr = noisy_increment(d, alphas, model, rng, size=(poses.shape[0],))
     return apply_rtr(poses, rtr)
 
