@@ -79,8 +79,17 @@ class QuadrotorSettings:
     initial_positions: tuple[Vec3, ...] = setting(
         (),
         unit="m",
-        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: a ring of 0.4 m radius "
-        "with altitudes from 2.6 m down to 1.4 m",
+        doc="start positions, one [x, y, z] per quadrotor (as many as count); empty: the layout below",
+    )
+    layout: str = setting(
+        "ring",
+        doc="start layout when initial_positions is empty: ring (a ring of 0.4 m radius, altitudes from 2.6 m "
+        "down to 1.4 m) or grid (a square grid of grid_spacing about the origin, row by row, altitudes "
+        "2.4 m and 1.6 m in a checkerboard; for large teams)",
+        choices=("ring", "grid"),
+    )
+    grid_spacing: float = setting(
+        1.0, unit="m", doc="distance between neighbours of the grid layout", min=0.0, exclusive_min=True
     )
     body_radius: float = setting(
         0.15, unit="m", doc="radius of the horizontal disc a quadrotor occupies; it occludes cameras above it", min=0.0
@@ -103,15 +112,37 @@ class QuadrotorSettings:
             raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
 
     def start_positions(self) -> tuple[Vec3, ...]:
-        """The configured start positions, or the default ring layout."""
+        """The configured start positions, or those of the layout."""
         if self.initial_positions:
             return self.initial_positions
+        if self.layout == "grid":
+            return grid_positions(self.count, self.grid_spacing)
         positions = []
         for i in range(self.count):
             angle = 2.0 * math.pi * i / self.count
             altitude = 2.6 - 1.2 * i / max(self.count - 1, 1)
             positions.append((0.4 * math.cos(angle), 0.4 * math.sin(angle), altitude))
         return tuple(positions)
+
+
+#: Altitudes of the grid layout (m), alternating like a checkerboard: each quadrotor's four
+#: neighbours fly at the other altitude, so the team spreads over two levels the cameras can
+#: look across (0.8 m below, a 0.58 m wide footprint).
+GRID_ALTITUDES = (2.4, 1.6)
+
+
+def grid_positions(count: int, spacing: float) -> tuple[Vec3, ...]:
+    """``count`` positions on a square grid (``ceil(sqrt(count))`` columns, filled row by row)
+    centred on the origin, neighbours ``spacing`` apart, altitudes :data:`GRID_ALTITUDES`."""
+    columns = math.ceil(math.sqrt(count))
+    rows = math.ceil(count / columns)
+    positions = []
+    for index in range(count):
+        row, column = divmod(index, columns)
+        x = (column - (columns - 1) / 2.0) * spacing
+        y = (row - (rows - 1) / 2.0) * spacing
+        positions.append((x, y, GRID_ALTITUDES[(row + column) % 2]))
+    return tuple(positions)
 
 
 @dataclass(frozen=True)
@@ -218,6 +249,12 @@ class PlannerSettings:
         "empty: availability_slope alone",
         min=0.0,
         exclusive_min=True,
+    )
+    pruning: str = setting(
+        "auto",
+        doc="drop, before each plan, the measurements and occluders that cannot matter within the horizon's "
+        "reach (paper Sec. V): on, off, or auto (on from 10 quadrotors; docs/planner.md)",
+        choices=("auto", "on", "off"),
     )
     samples: int = setting(
         200,

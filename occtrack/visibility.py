@@ -47,9 +47,41 @@ def signed_distance_function(model: TeamModel, occlusions: bool = True):
     return casadi.Function("signed_distances", [x], [casadi.vertcat(*signed_distances(model, x, occlusions))])
 
 
+@functools.lru_cache(maxsize=32)
+def _measurement_table(model: TeamModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of every measurement's camera, body and occluders (padded) in the position table of
+    :func:`signed_distances_numeric`: quadrotors ``0..n-1``, target ``n``, global camera
+    ``n + 1``, and ``n + 2`` a point high above every camera (an inactive occluder)."""
+    n = model.layout.n_quads
+    cameras = np.array([n + 1 if m.camera == GLOBAL_CAMERA else m.camera for m in model.measurements])
+    bodies = np.array([n if m.body == TARGET else m.body for m in model.measurements])
+    lists = [occluder_indices(model, m) for m in model.measurements]
+    occluders = np.full((len(lists), max((len(o) for o in lists), default=0)), n + 2)
+    for row, indices in enumerate(lists):
+        occluders[row, : len(indices)] = indices
+    return cameras, bodies, occluders
+
+
+def signed_distances_numeric(model: TeamModel, x: np.ndarray) -> np.ndarray:
+    """:func:`signed_distances` at a numeric state, vectorised over the measurements (numpy):
+    the same expression, without the CasADi function, whose symbolic construction takes tens of
+    seconds for 25 quadrotors (n^2 measurements with n occluders each)."""
+    x = np.asarray(x, float).ravel()
+    n = model.layout.n_quads
+    table = np.zeros((n + 3, 3))
+    table[:n] = x[model.layout.quads].reshape(n, 3)
+    table[n, :2] = x[model.layout.target_position]
+    table[n + 1] = model.global_camera
+    table[n + 2, 2] = 1.0e6
+    cameras, bodies, occluders = _measurement_table(model)
+    camera, body = table[cameras].T, table[bodies].T
+    blockers = [table[occluders[:, k]].T for k in range(occluders.shape[1])]
+    return np.asarray(signed_distance_to_view(camera, body, blockers, model.view, model.body_radius), float)
+
+
 def true_visibility(model: TeamModel, x_true: np.ndarray) -> np.ndarray:
     """Boolean per measurement: the body is inside the frustum and in no shadow (exact test)."""
-    return np.asarray(signed_distance_function(model)(x_true)).ravel() < 0.0
+    return signed_distances_numeric(model, x_true) < 0.0
 
 
 def availabilities(

@@ -49,7 +49,11 @@ def _belief_space(name: str, occlusions: bool) -> None:
 
         spec = spec_from_scenario(scenario, occlusions=occlusions)
         planner = scenario.planner
-        options = PlannerOptions(continuation=tuple(planner.continuation), margin_time=planner.visibility_margin_time)
+        options = PlannerOptions(
+            continuation=tuple(planner.continuation),
+            margin_time=planner.visibility_margin_time,
+            pruning=planner.pruning,
+        )
         inner = BeliefSpacePlanner(
             name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms, options
         )

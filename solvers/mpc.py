@@ -22,8 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from solvers.base import Plan, PlanStats, PlanStatus
+from solvers.blas import single_blas_thread
 from solvers.problem import ProblemSpec, planning_problem, target_margin
-from solvers.sqp import BoxQP, SQPSettings, solve_box_sqp
+from solvers.pruning import ActiveSet, Pruning, PruningSettings, active_set
+from solvers.sensing_kernels import prebuild_kernels
+from solvers.sqp import SQPSettings, box_qp, solve_box_sqp
+from solvers.structured import StructuredProblem
 
 
 class SolverBackend(enum.StrEnum):
@@ -51,6 +55,12 @@ class PlannerOptions:
     #: Start each MPC step's quasi-Newton matrix from the last one, shifted (True), or afresh
     #: from the exact Hessian of the control-effort term, 2 gamma I (False).
     carry_hessian: bool = False
+    #: Drop, before each plan, the measurements and occluders that cannot matter within the
+    #: horizon's reach (:mod:`solvers.pruning`) and evaluate the rest in the structured form of
+    #: :mod:`solvers.structured` (builtin backend only); ``off`` solves the full CasADi problem;
+    #: ``auto`` prunes from :data:`solvers.pruning.AUTO_MIN_QUADS` quadrotors on.
+    pruning: Pruning = Pruning.AUTO
+    pruning_settings: PruningSettings = field(default_factory=PruningSettings)
 
 
 class BeliefSpacePlanner:
@@ -67,28 +77,49 @@ class BeliefSpacePlanner:
     ) -> None:
         self.name = name
         self.spec = spec
-        self.problem = planning_problem(spec)
+        self.n_controls = 3 * spec.model.layout.n_quads * spec.horizon
         self.max_speed = max_speed
         self.slopes = options.continuation or (slope,)
         self.deadline_ms = deadline_ms
         self.options = options
-        size = self.problem.n_controls
+        size = self.n_controls
         self.lower, self.upper = -max_speed * np.ones(size), max_speed * np.ones(size)
         self._block = 3 * spec.model.layout.n_quads
         try:
             self.backend = SolverBackend(options.backend)
         except ValueError:
             raise ValueError(f"backend: unknown {options.backend!r} ({', '.join(SolverBackend)})") from None
+        try:
+            pruning = Pruning(options.pruning)
+        except ValueError:
+            raise ValueError(f"pruning: unknown {options.pruning!r} ({', '.join(Pruning)})") from None
+        if pruning is Pruning.AUTO and self.backend is not SolverBackend.BUILTIN:
+            pruning = Pruning.OFF
+        self.pruning = pruning.resolve(spec.model.layout.n_quads)
+        if self.pruning is Pruning.ON and self.backend is not SolverBackend.BUILTIN:
+            raise ValueError("pruning: 'on' needs the builtin backend")
+        if self.pruning is Pruning.OFF:
+            planning_problem(spec)  # build the full problem now, not during the first plan
+        else:
+            prebuild_kernels(spec.model)
+        #: The active set of the last plan with pruning on (None otherwise).
+        self.last_active: ActiveSet | None = None
         if self.backend is SolverBackend.BUILTIN:
-            self._qp = BoxQP(size, options.sqp.qp_tolerance, options.sqp.qp_max_iterations)
+            self._qp = box_qp(size, options.sqp)
         else:
             self._casadi = casadi_sqp_solver(self.problem, options.sqp)
         self.reset()
 
+    @property
+    def problem(self):
+        """The full CasADi problem (:func:`solvers.problem.planning_problem`), built on first use:
+        with pruning on it is only needed by the CasADi backend and never built otherwise."""
+        return planning_problem(self.spec)
+
     def reset(self) -> None:
-        self._w = np.zeros(self.problem.n_controls)
+        self._w = np.zeros(self.n_controls)
         self._hessian = None
-        self._lam_x = np.zeros(self.problem.n_controls)
+        self._lam_x = np.zeros(self.n_controls)
 
     def _shift(self, values: np.ndarray) -> np.ndarray:
         b = self._block
@@ -110,22 +141,40 @@ class BeliefSpacePlanner:
         return np.clip(self._shift(self._w), self.lower, self.upper)
 
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
+        with single_blas_thread():
+            return self._plan(mean, cov, t)
+
+    def _plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         started = time.perf_counter()
         deadline = started + self.deadline_ms / 1e3 if self.deadline_ms > 0 else None
         w = self.warm_start()
         if self.options.carry_hessian and self._hessian is not None:
             hessian = self._shift_hessian(self._hessian)
         else:
-            hessian = max(2.0 * self.spec.weights.gamma, 1e-6) * np.eye(self.problem.n_controls)
+            hessian = max(2.0 * self.spec.weights.gamma, 1e-6) * np.eye(self.n_controls)
         iterations = qp_iterations = 0
         status = PlanStatus.OK
         cost = np.nan
         margin = target_margin(self.spec.model, mean, self.options.margin_time)
+        active = None
+        if self.pruning is Pruning.ON:
+            # The softest slope of the continuation bounds the availability of every slope.
+            active = active_set(
+                self.spec.model,
+                mean,
+                cov,
+                self.spec.horizon,
+                min(self.slopes),
+                margin,
+                self.options.pruning_settings,
+                self.spec.occlusions,
+            )
+        self.last_active = active
         for slope in self.slopes:
-            p = self.problem.parameters(mean, cov, slope, margin)
+            cost_of = self._cost_function(mean, cov, slope, margin, active)
             if self.backend is SolverBackend.BUILTIN:
                 result = solve_box_sqp(
-                    lambda x, p=p: _numeric(self.problem.cost_and_gradient(x, p)),
+                    cost_of.cost_and_gradient,
                     w,
                     self.lower,
                     self.upper,
@@ -138,7 +187,9 @@ class BeliefSpacePlanner:
                 iterations += result.iterations
                 qp_iterations += result.qp_iterations
             else:
-                w_next, cost, status, its, self._lam_x = self._solve_casadi(w, p)
+                w_next, cost, status, its, self._lam_x = self._solve_casadi(
+                    w, self.problem.parameters(mean, cov, slope, margin)
+                )
                 iterations += its
             if status is PlanStatus.NON_FINITE or not np.all(np.isfinite(w_next)):
                 break
@@ -146,16 +197,24 @@ class BeliefSpacePlanner:
             if status is PlanStatus.DEADLINE:
                 break
         if status is PlanStatus.NON_FINITE or not np.isfinite(cost):
-            w, status = self._fallback(w, p)
-            cost = float(self.problem.cost(w, p))
+            w, status = self._fallback(w, cost_of)
+            cost = cost_of(w)
             hessian = None
         w = np.clip(w, self.lower, self.upper)
         self._w, self._hessian = w, hessian
         elapsed = (time.perf_counter() - started) * 1e3
-        return Plan(self.problem.controls(w), PlanStats(status, iterations, qp_iterations, elapsed, float(cost)))
+        controls = w.reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
+        return Plan(controls, PlanStats(status, iterations, qp_iterations, elapsed, float(cost)))
 
-    def _fallback(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, PlanStatus]:
-        if np.all(np.isfinite(w)) and np.isfinite(float(self.problem.cost(w, p))):
+    def _cost_function(self, mean, cov, slope: float, margin: float, active: ActiveSet | None):
+        """Eq. 6 at this belief and slope: the structured form over ``active``, or the full problem."""
+        if active is not None:
+            return StructuredProblem(self.spec, mean, cov, slope, margin, active)
+        p = self.problem.parameters(mean, cov, slope, margin)
+        return _FullCost(self.problem, p)
+
+    def _fallback(self, w: np.ndarray, cost_of) -> tuple[np.ndarray, PlanStatus]:
+        if np.all(np.isfinite(w)) and np.isfinite(cost_of(w)):
             return w, PlanStatus.FALLBACK_WARM_START
         return np.zeros_like(w), PlanStatus.FALLBACK_HOVER
 
@@ -171,6 +230,19 @@ class BeliefSpacePlanner:
             int(stats.get("iter_count", 0)),
             np.asarray(result["lam_x"]).ravel(),
         )
+
+
+class _FullCost:
+    """``cost(w)`` of the full CasADi problem at parameters ``p``."""
+
+    def __init__(self, problem, p: np.ndarray) -> None:
+        self.problem, self.p = problem, p
+
+    def __call__(self, w: np.ndarray) -> float:
+        return float(self.problem.cost(w, self.p))
+
+    def cost_and_gradient(self, w: np.ndarray) -> tuple[float, np.ndarray]:
+        return _numeric(self.problem.cost_and_gradient(w, self.p))
 
 
 def _casadi_status(stats: dict) -> PlanStatus:

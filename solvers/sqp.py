@@ -1,11 +1,13 @@
-"""A trust-region SQP for box-constrained problems, with OSQP solving the QPs.
+"""A trust-region SQP for box-constrained problems, with DAQP (or OSQP) solving the QPs.
 
 The planning problem has only bounds on the controls (paper Sec. IV, ``-1 <= u <= 1``), so
 every iterate is feasible and the merit function is the cost itself. Each iteration solves
 
     min_d  g^T d + 1/2 d^T B d   s.t.  max(lower - w, -r) <= d <= min(upper - w, r)
 
-with OSQP (set up once, then only its vectors and Hessian values are updated), accepts the
+with DAQP (:class:`DaqpBoxQP`, a dual active-set method: exact, and 3-5 times faster on these
+dense QPs) or OSQP (:class:`BoxQP`, set up once, then only its vectors and Hessian values are
+updated; ``SQPSettings.qp_solver``), accepts the
 step when the actual decrease is at least ``improve_ratio`` of the predicted one, and grows or
 shrinks the trust box ``r`` (Patil et al.'s penalty SQP, as in the authors' public
 belief-space planning code; docs/planner.md gives the values). ``B`` is a damped BFGS approximation
@@ -20,6 +22,7 @@ the next, and returns per-iteration statistics. ``solvers.mpc`` can use either;
 
 from __future__ import annotations
 
+import enum
 import time
 from dataclasses import dataclass
 
@@ -28,6 +31,16 @@ import osqp
 import scipy.sparse as sparse
 
 from solvers.base import PlanStatus
+
+
+class QPSolver(enum.StrEnum):
+    """Which solver the SQP's box-constrained QPs go to."""
+
+    #: DAQP (Arnström et al.'s dual active-set method, exact): 3-5 times faster than OSQP on this
+    #: planner's QPs of 60-150 variables (docs/planner.md, "Large teams").
+    DAQP = "daqp"
+    #: OSQP (ADMM) followed by an exact polish on its active set.
+    OSQP = "osqp"
 
 
 @dataclass(frozen=True)
@@ -52,6 +65,7 @@ class SQPSettings:
     rescale_initial: bool = True
     qp_tolerance: float = 1e-4
     qp_max_iterations: int = 400
+    qp_solver: QPSolver = QPSolver.DAQP
 
 
 @dataclass
@@ -132,6 +146,41 @@ class BoxQP:
             return float(g @ x + 0.5 * x @ B @ x)
 
         return polished if model(polished) <= model(d) else d
+
+
+class DaqpBoxQP:
+    """DAQP for ``min g^T d + 1/2 d^T B d`` over a box (same interface as :class:`BoxQP`).
+
+    A dual active-set method factorises ``B`` once per QP and changes the active set one bound
+    at a time with rank-one updates, so it ends at the exact minimiser. Should DAQP report a
+    failure (cycling, its iteration limit), the QP goes to OSQP instead."""
+
+    def __init__(self, size: int, tolerance: float, max_iter: int = 400) -> None:
+        import daqp
+
+        self.size, self._daqp = size, daqp
+        self._no_rows = np.zeros((0, size))
+        self._sense = np.zeros(size, dtype=np.intc)
+        self._fallback: BoxQP | None = None
+        self._tolerance, self._max_iter = tolerance, max_iter
+
+    def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
+        # The same ridge as BoxQP's: B stays positive definite when BFGS leaves it badly conditioned.
+        B = B + (1e-10 * max(float(np.max(np.abs(np.diag(B)))), 1e-12)) * np.eye(self.size)
+        self._sense[:] = 0
+        x, _, flag, info = self._daqp.solve(B, g, self._no_rows, upper, lower, self._sense)
+        if flag >= 1 and np.all(np.isfinite(x)):
+            return np.clip(x, lower, upper), int(info["iterations"]), True
+        if self._fallback is None:
+            self._fallback = BoxQP(self.size, self._tolerance, self._max_iter)
+        return self._fallback.solve(B, g, lower, upper)
+
+
+def box_qp(size: int, settings: SQPSettings):
+    """The QP solver of ``settings`` for ``size`` variables."""
+    if QPSolver(settings.qp_solver) is QPSolver.DAQP:
+        return DaqpBoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
+    return BoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
 
 
 def _projected_gradient(w: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:

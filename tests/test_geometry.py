@@ -177,7 +177,7 @@ def test_visible_region_is_empty_when_an_occluder_covers_the_view():
 def test_compiled_visibility_equals_python_evaluation():
     from occtrack.models import TeamModel
     from occtrack.scenario import scenario_from_mapping
-    from occtrack.visibility import signed_distance_function, signed_distances
+    from occtrack.visibility import signed_distance_function, signed_distances, signed_distances_numeric
 
     model = TeamModel.from_scenario(scenario_from_mapping({"quadrotors": {"count": 4}}))
     rng = np.random.default_rng(15)
@@ -185,3 +185,5 @@ def test_compiled_visibility_equals_python_evaluation():
         x = np.concatenate([rng.uniform([-1, -1, 0.3] * 4, [1, 1, 3.5] * 4), rng.uniform(-1.5, 1.5, 4)])
         expected = np.array([float(v) for v in signed_distances(model, x)])
         np.testing.assert_allclose(np.asarray(signed_distance_function(model)(x)).ravel(), expected, atol=1e-12)
+        # the simulator's vectorised form (true visibility) is the same expression
+        np.testing.assert_allclose(signed_distances_numeric(model, x), expected, atol=1e-12)

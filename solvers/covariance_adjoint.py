@@ -1,0 +1,144 @@
+"""The covariance recursion of Eq. 6 in numpy, with its exact adjoint in low-rank form.
+
+Each step predicts ``S = sym(A F A^T + Q)`` (Eq. 5d) and fuses every measurement with ML
+observations in batch (:func:`occtrack.belief.information_update`):
+
+    F = sym((I + S Lambda)^-1 S),   Lambda = sum_m w_m H_m^T H_m.
+
+With ``M = (I + S Lambda)^-1``, ``dF = M dS M^T - F dLambda F``, so an adjoint ``G`` of ``F``
+gives ``S_bar = M^T G M`` and ``Lambda_bar = -F G F``, and ``w_bar_m = <Lambda_bar, H_m^T H_m>``.
+
+Structure used here (issue 12, item 2):
+
+* The cost needs only the target block ``T F_k T^T`` of each step, so the adjoint of the last
+  step is ``alpha T^T T`` (rank 2) and each earlier step adds rank 2: ``G_k = V_k S_k V_k^T`` with
+  ``V_k`` of ``2 (h - k + 1)`` columns. The backward pass costs triangular solves with a few
+  right-hand sides, no dense products.
+* The last step needs ``F_h T^T`` only: one LU and a two-column solve.
+* ``Lambda`` is assembled from the active measurements only (:class:`InformationPattern`); its
+  entries are ``w`` at the body's and the camera's indices and ``-w`` between them.
+
+Dense LU and products run in LAPACK/BLAS: at 50 quadrotors (dim 154) they are the only
+``O(dim^3)`` work left, one product, two factorisations and one full solve per plan evaluation
+for ``h = 2``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dgetrf, dgetrs
+
+from occtrack.models import GLOBAL_CAMERA, TARGET, TeamModel
+
+
+@dataclass(frozen=True)
+class InformationPattern:
+    """State indices ``beta`` (body) and ``kappa`` (camera) of each axis of each measurement,
+    ``(count, 3)``; ``H_m``'s row ``a`` is ``e_beta - e_kappa``, and index ``dim`` stands for a
+    missing term (the global camera, the target's height)."""
+
+    beta: np.ndarray
+    kappa: np.ndarray
+    dim: int
+
+    @classmethod
+    def of(cls, model: TeamModel, indices: np.ndarray) -> InformationPattern:
+        layout, dim = model.layout, model.layout.dim
+        t = layout.target.start
+        beta, kappa = np.full((len(indices), 3), dim), np.full((len(indices), 3), dim)
+        for row, index in enumerate(indices):
+            m = model.measurements[int(index)]
+            beta[row] = [t, t + 1, dim] if m.body == TARGET else range(3 * m.body, 3 * m.body + 3)
+            if m.camera != GLOBAL_CAMERA:
+                kappa[row] = range(3 * m.camera, 3 * m.camera + 3)
+        return cls(beta, kappa, dim)
+
+    def information(self, weights: np.ndarray) -> np.ndarray:
+        """``Lambda = sum_m w_m H_m^T H_m`` (dim x dim)."""
+        size = self.dim + 1
+        w = np.repeat(np.asarray(weights, float), 3)
+        b, k = self.beta.ravel(), self.kappa.ravel()
+        flat = np.concatenate([b * size + b, k * size + k, b * size + k, k * size + b])
+        values = np.concatenate([w, w, -w, -w])
+        full = np.bincount(flat, weights=values, minlength=size * size).reshape(size, size)
+        return full[: self.dim, : self.dim]
+
+    def weight_adjoint(self, FV: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """``<Lambda_bar, H_m^T H_m>`` for ``Lambda_bar = -(F V) S (F V)^T``, per measurement."""
+        padded = np.vstack([FV, np.zeros((1, FV.shape[1]))])
+        D = padded[self.beta] - padded[self.kappa]  # (count, 3, r): H_m F V
+        return -np.einsum("mar,rs,mas->m", D, S, D)
+
+
+def _factor(matrix: np.ndarray):
+    # LAPACK directly: scipy.linalg's wrappers cost more than the factorisation at dim 34.
+    lu, piv, info = dgetrf(matrix)
+    if info < 0:
+        raise ValueError(f"dgetrf: illegal argument {-info}")
+    return lu, piv
+
+
+def _solve(factor, rhs: np.ndarray, trans: int = 0) -> np.ndarray:
+    x, info = dgetrs(factor[0], factor[1], rhs, trans=trans)
+    return x
+
+
+@dataclass
+class Forward:
+    """What the backward pass needs from the forward pass of :func:`covariance_forward`."""
+
+    predicted: list  # S_k
+    factors: list  # LU of I + S_k Lambda_k
+    traces: np.ndarray  # tr(T F_k T^T), k = 1..h
+
+
+def covariance_forward(
+    model: TeamModel, cov: np.ndarray, informations: list[np.ndarray], target_rows: np.ndarray
+) -> Forward:
+    """Run the recursion from ``cov`` with ``Lambda_k`` = ``informations[k]``; see the module doc."""
+    A, Q = model.transition, model.process_noise
+    dim = model.layout.dim
+    eye = np.eye(dim)
+    F = np.asarray(cov, float)
+    predicted, factors, traces = [], [], []
+    h = len(informations)
+    for k, information in enumerate(informations):
+        S = A @ F @ A.T + Q
+        S = 0.5 * (S + S.T)
+        lu = _factor(eye + S @ information)
+        predicted.append(S)
+        factors.append(lu)
+        if k < h - 1:
+            F = _solve(lu, S)
+            F = 0.5 * (F + F.T)
+            traces.append(F[target_rows, target_rows].sum())
+        else:
+            X = _solve(lu, S[:, target_rows])
+            traces.append(X[target_rows, np.arange(len(target_rows))].sum())
+    return Forward(predicted, factors, np.array(traces))
+
+
+def covariance_backward(
+    model: TeamModel, forward: Forward, patterns: list[InformationPattern], alpha: float, target_rows: np.ndarray
+) -> list[np.ndarray]:
+    """Adjoint of ``alpha sum_k tr(T F_k T^T)`` with respect to every step's weights."""
+    A = model.transition
+    dim = model.layout.dim
+    T = np.zeros((dim, len(target_rows)))
+    T[target_rows, np.arange(len(target_rows))] = 1.0
+    V, S = T, alpha * np.eye(len(target_rows))
+    adjoints = [None] * len(forward.factors)
+    for k in range(len(forward.factors) - 1, -1, -1):
+        lu, Sk = forward.factors[k], forward.predicted[k]
+        FV = _solve(lu, Sk @ V)
+        adjoints[k] = patterns[k].weight_adjoint(FV, S)
+        if k > 0:
+            MtV = _solve(lu, V, trans=1)
+            V = np.hstack([T, A.T @ MtV])
+            r, grown = len(target_rows), np.zeros((len(S) + len(target_rows),) * 2)
+            grown[:r, :r] = alpha * np.eye(r)
+            grown[r:, r:] = S
+            S = grown
+    return adjoints

@@ -1,0 +1,187 @@
+"""Eq. 6 and its exact gradient over an active set of measurements (issue 12: pruning, structure).
+
+The same objective as :class:`solvers.problem.PlanningProblem` (``belief_space_cost`` of
+:mod:`occtrack.objective`), evaluated in three parts that each keep their structure:
+
+1. the planned means, linear in the controls (``mean_k = A mean_{k-1} + B u_{k-1}``);
+2. the information weight of every *active* measurement at every step and its gradient, by
+   the mapped SX kernels of :mod:`solvers.sensing_kernels` (all steps in one call per
+   occluder-slot group); the weights' adjoints times those gradients are scattered back onto
+   the positions;
+3. the covariance recursion and its low-rank adjoint in LAPACK (:mod:`solvers.covariance_adjoint`).
+
+With :func:`solvers.pruning.full_active_set` the value equals the full problem's up to
+rounding (``tests/test_pruning.py``); with a pruned set, measurements and occluders left out
+cost nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solvers.covariance_adjoint import InformationPattern, covariance_backward, covariance_forward
+from solvers.problem import ProblemSpec
+from solvers.pruning import ActiveSet, measurement_rows
+from solvers.sensing_kernels import PAD_HEIGHT, MappedKernel, capacity, group_by_slots, mapped_kernel
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Active measurements sharing one occluder-slot count, over all ``h`` steps."""
+
+    rows: np.ndarray  # positions in the active set
+    slots: int
+    cameras: np.ndarray  # (h g,) rows of the flattened position table
+    bodies: np.ndarray  # (h g,)
+    occluders: np.ndarray  # (h g, slots); padding slots point at the padding occluder
+    margins: np.ndarray  # (h g,) the target margin for target measurements, 0 otherwise
+    kernel: MappedKernel
+    inputs: tuple  # the kernel's input views (camera, body, occluders, margin)
+
+
+class StructuredProblem:
+    """Cost and gradient of Eq. 6 for one belief and one :class:`ActiveSet` (see the module doc)."""
+
+    def __init__(self, spec: ProblemSpec, mean, cov, slope: float, margin: float, active: ActiveSet) -> None:
+        self.spec, self.active = spec, active
+        model = spec.model
+        layout = model.layout
+        n, h = layout.n_quads, spec.horizon
+        self.n, self.dim, self.h = n, layout.dim, h
+        self.mean0, self.cov0 = np.asarray(mean, float).ravel(), np.asarray(cov, float)
+        self.slope = float(slope)
+        self.n_controls = 3 * n * h
+        t = layout.target.start
+        self.target_rows = np.array([t, t + 1])
+        cameras, bodies = measurement_rows(model)
+        kept = active.measurements
+        self.pattern = InformationPattern.of(model, kept)
+        # Position table per step: quadrotors 0..n-1, target n, global camera n+1, padding n+2.
+        self.table_rows = n + 3
+        self.table = np.zeros((h, self.table_rows, 3))
+        self.table[:, n + 1] = model.global_camera
+        self.table[:, n + 2, 2] = PAD_HEIGHT
+        offsets = (np.arange(h) * self.table_rows)[:, None]
+        self.groups: list[_Group] = []
+        counts = np.array([len(o) for o in active.occluders], dtype=int)
+        for slot, rows in group_by_slots(counts, h):
+            occ = np.full((len(rows), slot), n + 2, dtype=int)
+            for i, r in enumerate(rows):
+                occ[i, : len(active.occluders[r])] = active.occluders[r]
+            target = bodies[kept[rows]] == n
+            kernel = mapped_kernel(model, slot, capacity(h * len(rows)))
+            self.groups.append(
+                _Group(
+                    rows,
+                    slot,
+                    (offsets + cameras[kept[rows]][None]).ravel(),
+                    (offsets + bodies[kept[rows]][None]).ravel(),
+                    (offsets[:, :, None] + occ[None]).reshape(h * len(rows), slot),
+                    np.tile(np.where(target, float(margin), 0.0), h),
+                    kernel,
+                    kernel.views(h * len(rows)),
+                )
+            )
+        # Where each kernel output's adjoint goes in the flattened position table.
+        self._scatter = np.concatenate(
+            [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups] or [np.zeros(0, int)]
+        )
+        pairs = np.triu_indices(n, 1)
+        self._pairs = pairs
+
+    def means(self, w: np.ndarray) -> np.ndarray:
+        """Planned means after each step, ``(h, dim)`` (Eq. 5d with ML observations)."""
+        model = self.spec.model
+        u = np.asarray(w, float).reshape(self.h, 3 * self.n)
+        means = np.empty((self.h, self.dim))
+        mean = self.mean0
+        for k in range(self.h):
+            mean = model.transition @ mean + model.control_matrix @ u[k]
+            means[k] = mean
+        return means
+
+    def cost_and_gradient(self, w: np.ndarray) -> tuple[float, np.ndarray]:
+        return self._evaluate(w, gradient=True)
+
+    def cost(self, w: np.ndarray) -> float:
+        return self._evaluate(w, gradient=False)[0]
+
+    __call__ = cost
+
+    def _evaluate(self, w: np.ndarray, gradient: bool):
+        model, cfg, n, h = self.spec.model, self.spec.weights, self.n, self.h
+        w = np.asarray(w, float).ravel()
+        u = w.reshape(h, 3 * n)
+        means = self.means(w)
+        table = self.table
+        table[:, :n] = means[:, : 3 * n].reshape(h, n, 3)
+        table[:, n, :2] = means[:, 3 * n : 3 * n + 2]
+        flat = table.reshape(-1, 3)
+        weights = np.zeros((h, len(self.active.measurements)))
+        partials = []
+        for group in self.groups:
+            count = len(group.cameras)
+            camera, body, occluders, margin = group.inputs
+            np.take(flat, group.cameras, axis=0, out=camera)
+            np.take(flat, group.bodies, axis=0, out=body)
+            np.take(flat, group.occluders, axis=0, out=occluders)
+            margin[:] = group.margins  # kernels are shared: load everything before each call
+            group.kernel.slope[0] = self.slope
+            values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
+            weights[:, group.rows] = values.reshape(h, len(group.rows))
+            partials.append((group, d_camera, d_body, d_occluders))
+        informations = [self.pattern.information(weights[k]) for k in range(h)]
+        forward = covariance_forward(model, self.cov0, informations, self.target_rows)
+        collision, collision_grad = _collision(table[:, :n], self._pairs, cfg.collision_distance_sq)
+        effort = float(np.sum(u * u))
+        total = float(cfg.alpha * forward.traces.sum() + cfg.beta * collision + cfg.gamma * effort)
+        if not gradient:
+            return total, None
+        seeds = covariance_backward(model, forward, [self.pattern] * h, cfg.alpha, self.target_rows)
+        seeds = np.stack(seeds)  # (h, active)
+        indices, values = [], []
+        for group, d_camera, d_body, d_occluders in partials:
+            seed = seeds[:, group.rows].ravel()
+            indices += [group.cameras, group.bodies, group.occluders.ravel()]
+            values += [
+                d_camera * seed[:, None],
+                d_body * seed[:, None],
+                (d_occluders * seed[:, None, None]).reshape(-1, 3),
+            ]
+        adj = np.zeros((h, self.table_rows, 3))
+        if indices:
+            index, value = np.concatenate(indices), np.concatenate(values)
+            size = h * self.table_rows
+            for axis in range(3):
+                adj[..., axis] = np.bincount(index, weights=value[:, axis], minlength=size).reshape(h, self.table_rows)
+        adj[:, :n] += cfg.beta * collision_grad
+        adj_means = np.zeros((h, self.dim))
+        adj_means[:, : 3 * n] = adj[:, :n].reshape(h, -1)
+        adj_means[:, 3 * n : 3 * n + 2] = adj[:, n, :2]
+        grad = np.empty((h, 3 * n))
+        carry = np.zeros(self.dim)
+        for k in range(h - 1, -1, -1):
+            carry = carry + adj_means[k]
+            grad[k] = model.control_matrix.T @ carry + 2.0 * cfg.gamma * u[k]
+            carry = model.transition.T @ carry
+        return total, grad.ravel()
+
+
+def _collision(quads: np.ndarray, pairs, d_max: float) -> tuple[float, np.ndarray]:
+    """``sum_k sum_{i<j} max(d_max - |x_j - x_i|^2, 0)`` (Eq. 6) over ``quads`` ``(h, n, 3)``, and
+    its gradient with respect to every position."""
+    first, second = pairs
+    gaps = quads[:, second] - quads[:, first]  # x_j - x_i, (h, pairs, 3)
+    d2 = np.einsum("kpa,kpa->kp", gaps, gaps)
+    close = d2 < d_max
+    total = float(np.sum(np.where(close, d_max - d2, 0.0)))
+    # d/dx_j (d_max - |x_j - x_i|^2) = -2 (x_j - x_i), d/dx_i = +2 (x_j - x_i)
+    contrib = np.where(close[..., None], 2.0 * gaps, 0.0)
+    h, n = quads.shape[:2]
+    grad = np.zeros((h, n, 3))
+    for axis in range(3):
+        for k in range(h):
+            grad[k, :, axis] = np.bincount(first, contrib[k, :, axis], n) - np.bincount(second, contrib[k, :, axis], n)
+    return total, grad
