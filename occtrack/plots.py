@@ -10,6 +10,10 @@ import numpy as np
 
 #: Ellipses are drawn at this many standard deviations (a 2-D 95 % region is 2.45 sigma).
 ELLIPSE_SIGMA = 2.0
+#: Up to this many quadrotors the top view names each in the legend with its own matplotlib
+#: cycle colour; larger teams get a colour map and a colour bar of the quadrotor index (the
+#: cycle has 10 colours, and 25 legend lines would cover the plot).
+LEGEND_MAX_QUADS = 10
 
 
 def _pyplot():
@@ -49,22 +53,28 @@ def plot_top_view(log, scenario, path: Path, instants: int = 4) -> Path:
 
     plt = _pyplot()
     view = ViewGeometry.from_camera(scenario.camera)
-    fig, ax = plt.subplots(figsize=(7, 6.5))
+    n = log.quads_true.shape[1]
+    large = n > LEGEND_MAX_QUADS
+    fig, ax = plt.subplots(figsize=(8.5, 6.5) if large else (7, 6.5))
     ax.plot(log.target_true[:, 0], log.target_true[:, 1], "k-", lw=1.5, label="target (true)")
     ax.plot(log.target_est[:, 0], log.target_est[:, 1], "C3--", lw=1, label="target (estimate)")
-    n = log.quads_true.shape[1]
+    cmap = plt.get_cmap("viridis")
+    colours = [cmap(i / max(n - 1, 1)) for i in range(n)] if large else [f"C{i % 10}" for i in range(n)]
     for i in range(n):
-        ax.plot(
-            log.quads_true[:, i, 0], log.quads_true[:, i, 1], f"C{i % 10}-", lw=0.7, alpha=0.6, label=f"q{i} (true)"
-        )
+        label = f"q{i} (true)" if not large else ("quadrotors (true), colour: index" if i == 0 else None)
+        ax.plot(log.quads_true[:, i, 0], log.quads_true[:, i, 1], "-", color=colours[i], lw=0.7, alpha=0.6, label=label)
+    if large:
+        for i in range(n):  # the index beside each start, so that a path can be told from its neighbours
+            ax.annotate(str(i), log.quads_true[0, i, :2], fontsize=6, color=colours[i], xytext=(2, 2),
+                        textcoords="offset points")  # fmt: skip
     picks = np.linspace(0, log.steps, instants + 1, dtype=int)[1:]
     gcam = scenario.global_camera.position
     for k in picks:
         _ellipse(ax, log.target_est[k, :2], 100.0 * log.target_pos_cov[k], ELLIPSE_SIGMA, color="C3", lw=1)
         for i in range(n):
             q = log.quads_true[k, i]
-            ax.plot(q[0], q[1], f"C{i % 10}o", ms=4)
-            _footprint(ax, q, q[2], view, color=f"C{i % 10}", lw=0.6, ls=":")
+            ax.plot(q[0], q[1], "o", color=colours[i], ms=4 if not large else 3)
+            _footprint(ax, q, q[2], view, color=colours[i], lw=0.6, ls=":")
         _footprint(ax, gcam, gcam[2] - log.quads_true[k, :, 2].mean(), view, color="0.4", lw=0.8, ls="--")
         ax.annotate(f"t={k * log.dt:.1f}s", log.target_true[k, :2], fontsize=7)
     ax.set_aspect("equal")
@@ -75,7 +85,15 @@ def plot_top_view(log, scenario, path: Path, instants: int = 4) -> Path:
         "dotted: quadrotor footprints on the ground, dashed: global camera at mean altitude",
         fontsize=9,
     )
-    ax.legend(fontsize=7, loc="upper right")
+    if large:
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        bar = fig.colorbar(ScalarMappable(Normalize(0, n - 1), cmap), ax=ax, fraction=0.04, pad=0.02)
+        bar.set_label("quadrotor index")
+        ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.08), ncol=3, frameon=False)
+    else:
+        ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

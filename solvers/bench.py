@@ -8,6 +8,13 @@ CasADi (limited-memory Hessian: exact Hessians of this problem cost seconds per 
 for ten quadrotors) and, optionally, by CasADi's ``sqpmethod`` with ``qpsol='osqp'``; the
 table reports the time ratio and the relative cost gap (SQP minus reference, over reference).
 Each backend's timing excludes the one-off symbolic construction, reported separately.
+
+Pair pruning (issue 12, :mod:`solvers.pruning`): ``--pruning on`` plans with the pruned
+problem; every planning call's belief and warm start is then also solved without pruning (the
+structured evaluation over every measurement and occluder, equal to the full CasADi problem to
+rounding, without its build), and the rows report ``pruned_fraction`` (the median share of
+measurements pruned) and ``pruning_cost_gap_rel``, the median over steps of
+``(f(w_pruned) - f(w_full)) / |f(w_full)|`` with ``f`` the full problem's cost.
 """
 
 from __future__ import annotations
@@ -27,40 +34,117 @@ class BenchCase:
     cost: float
     step_ms: float
     iterations: int
+    plan: np.ndarray | None = None
 
 
-def _scenario(n: int, horizon: int, steps: int):
+#: Team sizes up to this use the ring layout under ``--layout auto`` (the rows reported before
+#: issue 12); larger teams start on the grid, where a 0.4 m ring could not hold them.
+AUTO_RING_MAX = 10
+
+
+class Layout(enum.StrEnum):
+    """The team's start layout (``quadrotors.layout`` of the scenario)."""
+
+    AUTO = "auto"
+    RING = "ring"
+    GRID = "grid"
+
+    def resolve(self, n: int) -> str:
+        if self is Layout.AUTO:
+            return "ring" if n <= AUTO_RING_MAX else "grid"
+        return self.value
+
+
+def _scenario(n: int, horizon: int, steps: int, layout: Layout = Layout.AUTO):
     from occtrack.scenario import scenario_from_mapping
 
-    return scenario_from_mapping({"steps": steps, "quadrotors": {"count": n}, "planner": {"horizon": horizon}})
+    return scenario_from_mapping(
+        {
+            "steps": steps,
+            "quadrotors": {"count": n, "layout": Layout(layout).resolve(n)},
+            "planner": {"horizon": horizon},
+        }
+    )
 
 
-def record_cases(n: int, horizon: int, steps: int, seed: int) -> tuple[list[BenchCase], float]:
-    """Run a closed loop with the SQP planner; returns each planning call and the build time (s)."""
+def record_cases(
+    n: int, horizon: int, steps: int, seed: int, pruning="off", layout: Layout = Layout.AUTO
+) -> tuple[list[BenchCase], float, list[float]]:
+    """Run a closed loop with the SQP planner; returns each planning call, the build time (s)
+    and, with pruning on, each call's share of pruned measurements."""
     from occtrack.sim.run import simulate
-    from solvers.mpc import BeliefSpacePlanner
-    from solvers.problem import planning_problem, spec_from_scenario
+    from solvers.mpc import BeliefSpacePlanner, PlannerOptions
 
-    scenario = _scenario(n, horizon, steps)
-    spec = spec_from_scenario(scenario)
+    scenario = _scenario(n, horizon, steps, layout)
+    spec = _spec(scenario)
     started = time.perf_counter()
-    planning_problem(spec)
+    planner = BeliefSpacePlanner(
+        "ours",
+        spec,
+        scenario.quadrotors.max_speed,
+        scenario.planner.availability_slope,
+        options=PlannerOptions(pruning=pruning),
+    )
     build_s = time.perf_counter() - started
-    planner = BeliefSpacePlanner("ours", spec, scenario.quadrotors.max_speed, scenario.planner.availability_slope)
     cases: list[BenchCase] = []
+    fractions: list[float] = []
     plan = planner.plan
 
     def recording_plan(mean, cov, t):
         start = planner.warm_start()
         result = plan(mean, cov, t)
         cases.append(
-            BenchCase(mean.copy(), cov.copy(), start, result.stats.cost, result.stats.solve_ms, result.stats.iterations)
+            BenchCase(
+                mean.copy(),
+                cov.copy(),
+                start,
+                result.stats.cost,
+                result.stats.solve_ms,
+                result.stats.iterations,
+                np.asarray(result.controls, float).ravel(),
+            )
         )
+        if planner.last_active is not None:
+            fractions.append(planner.last_active.pruned_fraction)
         return result
 
     planner.plan = recording_plan
     simulate(scenario, planner, seed)
-    return cases, build_s
+    return cases, build_s, fractions
+
+
+def _spec(scenario):
+    from solvers.problem import spec_from_scenario
+
+    return spec_from_scenario(scenario)
+
+
+def pruning_gaps(scenario, cases: list[BenchCase]) -> list[float]:
+    """``(f(w_pruned) - f(w_full)) / |f(w_full)|`` per case: ``w_pruned`` the pruned plan of the
+    closed loop, ``w_full`` the same SQP's plan of the unpruned problem from the same belief and
+    warm start, ``f`` the unpruned cost (the structured evaluation over every measurement)."""
+    from solvers.blas import single_blas_thread
+    from solvers.pruning import full_active_set
+    from solvers.sqp import SQPSettings, box_qp, solve_box_sqp
+    from solvers.structured import StructuredProblem
+
+    spec = _spec(scenario)
+    slope = scenario.planner.availability_slope
+    full = full_active_set(spec.model, spec.occlusions)
+    settings = SQPSettings()
+    size = 3 * spec.model.layout.n_quads * spec.horizon
+    qp = box_qp(size, settings)
+    bound = scenario.quadrotors.max_speed * np.ones(size)
+    gaps = []
+    with single_blas_thread():
+        for case in cases:
+            problem = StructuredProblem(spec, case.mean, case.cov, slope, 0.0, full)
+            hessian = max(2.0 * spec.weights.gamma, 1e-6) * np.eye(size)
+            result = solve_box_sqp(problem.cost_and_gradient, case.start, -bound, bound, settings, qp, hessian)
+            w_pruned = case.plan
+            reference = result.cost
+            gaps.append((problem.cost(w_pruned) - reference) / abs(reference))
+    return gaps
 
 
 class Reference(enum.StrEnum):
@@ -100,23 +184,42 @@ def reference_solver(problem, kind: Reference):
     return casadi_sqp_solver(problem, SQPSettings())
 
 
-def bench_team(n: int, horizon: int, steps: int, seed: int, references: tuple[Reference, ...]) -> dict:
-    from solvers.problem import planning_problem, spec_from_scenario
+def bench_team(
+    n: int,
+    horizon: int,
+    steps: int,
+    seed: int,
+    references: tuple[Reference, ...],
+    pruning="off",
+    layout: Layout = Layout.AUTO,
+) -> dict:
+    from solvers.problem import planning_problem
+    from solvers.pruning import Pruning
 
-    cases, build_s = record_cases(n, horizon, steps, seed)
-    scenario = _scenario(n, horizon, steps)
-    problem = planning_problem(spec_from_scenario(scenario))
+    resolved = Pruning(pruning).resolve(n)
+    cases, build_s, fractions = record_cases(n, horizon, steps, seed, resolved, layout)
+    scenario = _scenario(n, horizon, steps, layout)
     slope = scenario.planner.availability_slope
     step_ms = np.array([c.step_ms for c in cases])
     row = {
         "quads": n,
         "horizon": horizon,
         "steps": len(cases),
+        "layout": Layout(layout).resolve(n),
+        "pruning": resolved.value,
         "build_s": build_s,
         "step_ms_median": float(np.median(step_ms)),
         "step_ms_p90": float(np.percentile(step_ms, 90)),
         "sqp_iterations_median": float(np.median([c.iterations for c in cases])),
+        "pruned_fraction": float(np.median(fractions)) if fractions else 0.0,
+        "pruning_cost_gap_rel": 0.0,
+        "pruning_cost_gap_rel_max": 0.0,
     }
+    if resolved is Pruning.ON:
+        gaps = pruning_gaps(scenario, cases)
+        row["pruning_cost_gap_rel"] = float(np.median(gaps))
+        row["pruning_cost_gap_rel_max"] = float(np.max(gaps))
+    problem = planning_problem(_spec(scenario)) if references else None
     for kind in map(Reference, references):
         solver = reference_solver(problem, kind)
         times, gaps = [], []
@@ -140,6 +243,11 @@ def format_row(row: dict) -> str:
         f"{row['step_ms_p90']:7.2f} ms  "
         f"SQP iterations {row['sqp_iterations_median']:4.1f}  build {row['build_s']:.1f} s"
     )
+    if row.get("pruning") == "on":
+        text += (
+            f"\n          pruning on ({row['layout']}): {100 * row['pruned_fraction']:.0f} % of measurements pruned, "
+            f"cost gap median {row['pruning_cost_gap_rel']:+.2e}, max {row['pruning_cost_gap_rel_max']:+.2e}"
+        )
     if "ipopt_ms_median" in row:
         text += (
             f"\n          IPOPT {row['ipopt_ms_median']:8.2f} ms (x{row['ipopt_time_ratio']:.1f} slower)  "

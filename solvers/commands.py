@@ -36,6 +36,18 @@ def register(subparsers) -> None:
         "--reference", default="ipopt", help="comma-separated references: ipopt, casadi-sqp, or none (default ipopt)"
     )
     planner.add_argument(
+        "--pruning",
+        choices=("on", "off", "auto"),
+        default="auto",
+        help="pair pruning (docs/planner.md): on, off, or auto (on from 10 quadrotors; default auto)",
+    )
+    planner.add_argument(
+        "--layout",
+        choices=("auto", "ring", "grid"),
+        default="auto",
+        help="start layout of the team: ring, grid, or auto (ring up to 10 quadrotors, grid above; default auto)",
+    )
+    planner.add_argument(
         "--json",
         type=Path,
         default=None,
@@ -60,7 +72,7 @@ def run_bench_planner(args: argparse.Namespace) -> int:
         raise InputError("--horizon and --steps: must be >= 1")
     rows = []
     for n in sizes:
-        row = bench_team(n, args.horizon, args.steps, args.seed, references)
+        row = bench_team(n, args.horizon, args.steps, args.seed, references, args.pruning, args.layout)
         print(format_row(row), flush=True)
         rows.append(row)
     if args.json:
