@@ -35,6 +35,7 @@ class BenchCase:
     step_ms: float
     iterations: int
     plan: np.ndarray | None = None
+    cpu_ms: float = float("nan")
 
 
 #: Team sizes up to this use the ring layout under ``--layout auto`` (the rows reported before
@@ -92,7 +93,9 @@ def record_cases(
 
     def recording_plan(mean, cov, t):
         start = planner.warm_start()
+        cpu = time.process_time()
         result = plan(mean, cov, t)
+        cpu_ms = (time.process_time() - cpu) * 1e3
         cases.append(
             BenchCase(
                 mean.copy(),
@@ -102,6 +105,7 @@ def record_cases(
                 result.stats.solve_ms,
                 result.stats.iterations,
                 np.asarray(result.controls, float).ravel(),
+                cpu_ms,
             )
         )
         if planner.last_active is not None:
@@ -210,6 +214,9 @@ def bench_team(
         "build_s": build_s,
         "step_ms_median": float(np.median(step_ms)),
         "step_ms_p90": float(np.percentile(step_ms, 90)),
+        # CPU time of the planning process per step: what the step costs without the other jobs
+        # that share the machine's cores (the wall time above includes waiting for a core).
+        "step_cpu_ms_median": float(np.median([c.cpu_ms for c in cases])),
         "sqp_iterations_median": float(np.median([c.iterations for c in cases])),
         "pruned_fraction": float(np.median(fractions)) if fractions else 0.0,
         "pruning_cost_gap_rel": 0.0,
@@ -240,7 +247,7 @@ def bench_team(
 def format_row(row: dict) -> str:
     text = (
         f"quads {row['quads']:>2}  h {row['horizon']}  step median {row['step_ms_median']:7.2f} ms  p90 "
-        f"{row['step_ms_p90']:7.2f} ms  "
+        f"{row['step_ms_p90']:7.2f} ms  cpu {row['step_cpu_ms_median']:7.2f} ms  "
         f"SQP iterations {row['sqp_iterations_median']:4.1f}  build {row['build_s']:.1f} s"
     )
     if row.get("pruning") == "on":

@@ -94,20 +94,38 @@ class Forward:
     traces: np.ndarray  # tr(T F_k T^T), k = 1..h
 
 
+def _target_transition(model: TeamModel) -> tuple[slice, np.ndarray]:
+    """``(block, D)`` with ``A = I + P D P^T``, ``P`` the target's block of the state."""
+    block = model.layout.target
+    D = model.transition[block, block] - np.eye(block.stop - block.start)
+    off = model.transition - np.eye(model.layout.dim)
+    off[block, block] = 0.0
+    if np.any(off):
+        raise ValueError("transition: expected the identity outside the target's block")
+    return block, D
+
+
 def covariance_forward(
     model: TeamModel, cov: np.ndarray, informations: list[np.ndarray], target_rows: np.ndarray
 ) -> Forward:
     """Run the recursion from ``cov`` with ``Lambda_k`` = ``informations[k]``; see the module doc."""
-    A, Q = model.transition, model.process_noise
+    Q = model.process_noise
     dim = model.layout.dim
-    eye = np.eye(dim)
+    block, D = _target_transition(model)
     F = np.asarray(cov, float)
     predicted, factors, traces = [], [], []
     h = len(informations)
     for k, information in enumerate(informations):
-        S = A @ F @ A.T + Q
+        # A F A^T with A = I + P D P^T (D acts on the target's block only): O(dim) row and column
+        # updates instead of two dense products.
+        S = F.copy()
+        S[block, :] += D @ F[block, :]
+        S[:, block] += S[:, block] @ D.T
+        S += Q
         S = 0.5 * (S + S.T)
-        lu = _factor(eye + S @ information)
+        product = S @ information
+        product.flat[:: dim + 1] += 1.0
+        lu = _factor(product)
         predicted.append(S)
         factors.append(lu)
         if k < h - 1:

@@ -61,6 +61,9 @@ class PlannerOptions:
     #: ``auto`` prunes from :data:`solvers.pruning.AUTO_MIN_QUADS` quadrotors on.
     pruning: Pruning = Pruning.AUTO
     pruning_settings: PruningSettings = field(default_factory=PruningSettings)
+    #: With pruning, run the sensing kernels compiled to C (:mod:`solvers.kernel_cache`) rather
+    #: than in CasADi's interpreter.
+    compiled_kernels: bool = True
 
 
 class BeliefSpacePlanner:
@@ -101,7 +104,7 @@ class BeliefSpacePlanner:
         if self.pruning is Pruning.OFF:
             planning_problem(spec)  # build the full problem now, not during the first plan
         else:
-            prebuild_kernels(spec.model)
+            prebuild_kernels(spec.model, options.compiled_kernels)
         #: The active set of the last plan with pruning on (None otherwise).
         self.last_active: ActiveSet | None = None
         if self.backend is SolverBackend.BUILTIN:
@@ -209,7 +212,7 @@ class BeliefSpacePlanner:
     def _cost_function(self, mean, cov, slope: float, margin: float, active: ActiveSet | None):
         """Eq. 6 at this belief and slope: the structured form over ``active``, or the full problem."""
         if active is not None:
-            return StructuredProblem(self.spec, mean, cov, slope, margin, active)
+            return StructuredProblem(self.spec, mean, cov, slope, margin, active, self.options.compiled_kernels)
         p = self.problem.parameters(mean, cov, slope, margin)
         return _FullCost(self.problem, p)
 

@@ -11,7 +11,9 @@ nothing and no function is rebuilt when the active set changes: kernels are buil
 
 Calls go through CasADi's ``Function.buffer`` on persistent numpy arrays: converting numpy
 arrays to CasADi matrices costs more than the kernels themselves for a few hundred
-measurements.
+measurements. By default the kernels run compiled to C (:mod:`solvers.kernel_cache`, 6-8x
+faster than CasADi's interpreter), for the occluder counts of :data:`KERNEL_SLOTS` only, so
+that a cold cache compiles at most 20 small files.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 
 from occtrack.geometry.view import availability, signed_distance_to_view
 from occtrack.models import TeamModel
+from solvers import kernel_cache
 
 #: Height of the padding occluder (m): a measurement grouped with others that have more
 #: occluders fills its spare slots with it. It lies above every camera, so its shadow term is
@@ -31,11 +34,25 @@ from occtrack.models import TeamModel
 PAD_HEIGHT = 1.0e3
 #: Cost model of one kernel call, in microseconds, measured on the 2-core machine: a fixed
 #: overhead per call (gathers, the call, copies), per instance, and per occluder slot of an
-#: instance (the SX kernel has about 224 + 135 K instructions at about 3.5 ns each).
-CALL_US, INSTANCE_US, SLOT_US = 25.0, 0.8, 0.47
+#: instance. Interpreted, the SX kernel runs about 224 + 135 K instructions at about 3.5 ns
+#: each; compiled, an instance costs 0.3 us plus 0.03 us per slot.
+CALL_US = 30.0
+INSTANCE_US = {False: 0.8, True: 0.3}
+SLOT_US = {False: 0.47, True: 0.03}
+#: Occluder counts that have a kernel; a group pads its members to the smallest one that holds
+#: them all (at most a quarter more slots above 8).
+KERNEL_SLOTS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 56, 64)
 
 
-def group_by_slots(counts: np.ndarray, steps: int) -> list[tuple[int, np.ndarray]]:
+def kernel_slots(count: int) -> int:
+    """The smallest entry of :data:`KERNEL_SLOTS` that holds ``count`` occluders."""
+    for slots in KERNEL_SLOTS:
+        if slots >= count:
+            return slots
+    raise ValueError(f"count: at most {KERNEL_SLOTS[-1]} occluders per measurement, got {count}")
+
+
+def group_by_slots(counts: np.ndarray, steps: int, compiled: bool = True) -> list[tuple[int, np.ndarray]]:
     """Split measurements with ``counts[m]`` occluders into groups ``(slots, members)`` that
     minimise the modelled time of one evaluation over ``steps`` steps (:data:`CALL_US` ...):
     a group pads every member to its largest count, each group is one call. Dynamic
@@ -49,13 +66,14 @@ def group_by_slots(counts: np.ndarray, steps: int) -> list[tuple[int, np.ndarray
     for j in range(1, len(values) + 1):
         for i in range(1, j + 1):
             members = steps * (totals[j] - totals[i - 1])
-            time = best[i - 1] + CALL_US + members * (INSTANCE_US + SLOT_US * values[j - 1])
+            slots = kernel_slots(values[j - 1])
+            time = best[i - 1] + CALL_US + members * (INSTANCE_US[compiled] + SLOT_US[compiled] * slots)
             if time < best[j]:
                 best[j], cut[j] = time, i
     groups, j = [], len(values)
     while j > 0:
         i = cut[j]
-        groups.append((int(values[j - 1]), np.flatnonzero((inverse >= i - 1) & (inverse <= j - 1))))
+        groups.append((kernel_slots(values[j - 1]), np.flatnonzero((inverse >= i - 1) & (inverse <= j - 1))))
         j = i - 1
     return groups[::-1]
 
@@ -94,7 +112,7 @@ def weight_kernel(model: TeamModel, slots: int) -> ca.Function:
         else [ca.densify(ca.gradient(weight, v)) for v in (camera, body)] + [ca.SX(3, 0)]
     )
     return ca.Function(
-        "weight",
+        f"weight{slots}",
         [camera, body, occluders, slope, margin],
         [weight, *grads],
         ["camera", "body", "occluders", "slope", "margin"],
@@ -105,9 +123,10 @@ def weight_kernel(model: TeamModel, slots: int) -> ca.Function:
 class MappedKernel:
     """:func:`weight_kernel` mapped over ``size`` instances, on persistent buffers."""
 
-    def __init__(self, model: TeamModel, slots: int, size: int) -> None:
+    def __init__(self, model: TeamModel, slots: int, size: int, compiled: bool = True) -> None:
         self.slots, self.size = slots, size
-        mapped = weight_kernel(model, slots).map("weights", "serial", size, [3], [])
+        kernel = compiled_kernel(model, slots) if compiled else weight_kernel(model, slots)
+        mapped = kernel.map("weights", "serial", size, [3], [])
         self.camera, self.body = np.zeros(3 * size), np.zeros(3 * size)
         self.occluders, self.slope, self.margin = np.zeros(3 * slots * size), np.zeros(1), np.zeros(size)
         self.weights = np.zeros(size)
@@ -137,23 +156,32 @@ class MappedKernel:
 
     def evaluate(self, count: int):
         """Weights ``(count,)`` and their gradients with respect to the camera, the body
-        ``(count, 3)`` and the occluders ``(count, slots, 3)``, at the inputs loaded."""
+        ``(count, 3)`` and the occluders ``(count, slots, 3)``, at the inputs loaded: views of
+        the output buffers, valid until this kernel is evaluated again."""
         self._evaluate()
         return (
-            self.weights[:count].copy(),
-            self.d_camera[: 3 * count].reshape(count, 3).copy(),
-            self.d_body[: 3 * count].reshape(count, 3).copy(),
-            self.d_occluders[: 3 * self.slots * count].reshape(count, self.slots, 3).copy(),
+            self.weights[:count],
+            self.d_camera[: 3 * count].reshape(count, 3),
+            self.d_body[: 3 * count].reshape(count, 3),
+            self.d_occluders[: 3 * self.slots * count].reshape(count, self.slots, 3),
         )
 
 
-def prebuild_kernels(model: TeamModel) -> None:
-    """Build the kernels of every occluder count a team can have (0 to ``n``), so that no plan
-    pays for a build: at 50 quadrotors about a second, once per process."""
-    for slots in range(model.layout.n_quads + 1):
-        weight_kernel(model, slots)
+@functools.lru_cache(maxsize=256)
+def compiled_kernel(model: TeamModel, slots: int) -> ca.Function:
+    """:func:`weight_kernel` compiled to C (:mod:`solvers.kernel_cache`)."""
+    return kernel_cache.compiled(weight_kernel(model, slots))
+
+
+def prebuild_kernels(model: TeamModel, compiled: bool = True) -> None:
+    """Build the kernels of every occluder count a team can have (up to ``n``), so that no plan
+    pays for a build: interpreted, about 25 ms each; compiled, about a second each the first
+    time on a machine and milliseconds from the disk cache afterwards."""
+    for slots in KERNEL_SLOTS:
+        if slots <= kernel_slots(model.layout.n_quads):
+            compiled_kernel(model, slots) if compiled else weight_kernel(model, slots)
 
 
 @functools.lru_cache(maxsize=256)
-def mapped_kernel(model: TeamModel, slots: int, size: int) -> MappedKernel:
-    return MappedKernel(model, slots, size)
+def mapped_kernel(model: TeamModel, slots: int, size: int, compiled: bool = True) -> MappedKernel:
+    return MappedKernel(model, slots, size, compiled)

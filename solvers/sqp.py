@@ -166,7 +166,8 @@ class DaqpBoxQP:
 
     def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
         # The same ridge as BoxQP's: B stays positive definite when BFGS leaves it badly conditioned.
-        B = B + (1e-10 * max(float(np.max(np.abs(np.diag(B)))), 1e-12)) * np.eye(self.size)
+        B = B.copy()
+        B.flat[:: self.size + 1] += 1e-10 * max(float(np.max(np.abs(np.diag(B)))), 1e-12)
         self._sense[:] = 0
         x, _, flag, info = self._daqp.solve(B, g, self._no_rows, upper, lower, self._sense)
         if flag >= 1 and np.all(np.isfinite(x)):

@@ -44,7 +44,9 @@ class _Group:
 class StructuredProblem:
     """Cost and gradient of Eq. 6 for one belief and one :class:`ActiveSet` (see the module doc)."""
 
-    def __init__(self, spec: ProblemSpec, mean, cov, slope: float, margin: float, active: ActiveSet) -> None:
+    def __init__(
+        self, spec: ProblemSpec, mean, cov, slope: float, margin: float, active: ActiveSet, compiled: bool = True
+    ) -> None:
         self.spec, self.active = spec, active
         model = spec.model
         layout = model.layout
@@ -66,12 +68,14 @@ class StructuredProblem:
         offsets = (np.arange(h) * self.table_rows)[:, None]
         self.groups: list[_Group] = []
         counts = np.array([len(o) for o in active.occluders], dtype=int)
-        for slot, rows in group_by_slots(counts, h):
+        for slot, rows in group_by_slots(counts, h, compiled):
             occ = np.full((len(rows), slot), n + 2, dtype=int)
             for i, r in enumerate(rows):
                 occ[i, : len(active.occluders[r])] = active.occluders[r]
             target = bodies[kept[rows]] == n
-            kernel = mapped_kernel(model, slot, capacity(h * len(rows)))
+            kernel = mapped_kernel(model, slot, capacity(h * len(rows)), compiled)
+            if any(g.kernel is kernel for g in self.groups):  # outputs are views: one kernel per group
+                kernel = MappedKernel(model, slot, capacity(h * len(rows)), compiled)
             self.groups.append(
                 _Group(
                     rows,
@@ -88,8 +92,12 @@ class StructuredProblem:
         self._scatter = np.concatenate(
             [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups] or [np.zeros(0, int)]
         )
-        pairs = np.triu_indices(n, 1)
-        self._pairs = pairs
+        first, second = np.triu_indices(n, 1)
+        self._pairs = (first, second)
+        # Incidence of the pairs: the collision gradient is one product with it.
+        self._incidence = np.zeros((len(first), n))
+        self._incidence[np.arange(len(first)), first] = 1.0
+        self._incidence[np.arange(len(first)), second] = -1.0
 
     def means(self, w: np.ndarray) -> np.ndarray:
         """Planned means after each step, ``(h, dim)`` (Eq. 5d with ML observations)."""
@@ -134,7 +142,7 @@ class StructuredProblem:
             partials.append((group, d_camera, d_body, d_occluders))
         informations = [self.pattern.information(weights[k]) for k in range(h)]
         forward = covariance_forward(model, self.cov0, informations, self.target_rows)
-        collision, collision_grad = _collision(table[:, :n], self._pairs, cfg.collision_distance_sq)
+        collision, collision_grad = _collision(table[:, :n], self._pairs, self._incidence, cfg.collision_distance_sq)
         effort = float(np.sum(u * u))
         total = float(cfg.alpha * forward.traces.sum() + cfg.beta * collision + cfg.gamma * effort)
         if not gradient:
@@ -169,19 +177,14 @@ class StructuredProblem:
         return total, grad.ravel()
 
 
-def _collision(quads: np.ndarray, pairs, d_max: float) -> tuple[float, np.ndarray]:
+def _collision(quads: np.ndarray, pairs, incidence: np.ndarray, d_max: float) -> tuple[float, np.ndarray]:
     """``sum_k sum_{i<j} max(d_max - |x_j - x_i|^2, 0)`` (Eq. 6) over ``quads`` ``(h, n, 3)``, and
-    its gradient with respect to every position."""
+    its gradient with respect to every position (``incidence``: +1 at ``i``, -1 at ``j`` per pair)."""
     first, second = pairs
     gaps = quads[:, second] - quads[:, first]  # x_j - x_i, (h, pairs, 3)
     d2 = np.einsum("kpa,kpa->kp", gaps, gaps)
     close = d2 < d_max
     total = float(np.sum(np.where(close, d_max - d2, 0.0)))
-    # d/dx_j (d_max - |x_j - x_i|^2) = -2 (x_j - x_i), d/dx_i = +2 (x_j - x_i)
+    # d/dx_i (d_max - |x_j - x_i|^2) = +2 (x_j - x_i), d/dx_j = -2 (x_j - x_i)
     contrib = np.where(close[..., None], 2.0 * gaps, 0.0)
-    h, n = quads.shape[:2]
-    grad = np.zeros((h, n, 3))
-    for axis in range(3):
-        for k in range(h):
-            grad[k, :, axis] = np.bincount(first, contrib[k, :, axis], n) - np.bincount(second, contrib[k, :, axis], n)
-    return total, grad
+    return total, np.einsum("pn,kpa->kna", incidence, contrib)

@@ -164,3 +164,29 @@ def test_pruned_cost_is_within_tolerance_of_the_full_cost_at_the_plan():
         assert np.abs(w).max() <= 1.0 and planner.last_active.pruned_fraction > 0.2
         full = float(problem.cost(w, problem.parameters(mean, cov, SLOPE, 0.0)))
         assert plan.stats.cost == pytest.approx(full, rel=1e-3)
+
+
+def test_compiled_kernels_equal_the_interpreted_ones(tmp_path, monkeypatch):
+    """The C kernels (solvers/kernel_cache.py) give the interpreter's values; without a compiler
+    the interpreted kernel is used."""
+    from solvers import kernel_cache
+    from solvers.sensing_kernels import MappedKernel, weight_kernel
+
+    model = spec_from_scenario(_scenario(4)).model
+    rng = np.random.default_rng(6)
+    outputs = []
+    for compiled in (False, True):
+        kernel = MappedKernel(model, 3, 50, compiled)
+        camera, body, occluders, margin = kernel.views(50)
+        camera[:] = rng.uniform([-1, -1, 2], [1, 1, 3], (50, 3)) if not outputs else outputs[0][0]
+        body[:] = rng.uniform([-1, -1, 0], [1, 1, 1.5], (50, 3)) if not outputs else outputs[0][1]
+        occluders[:] = rng.uniform([-1, -1, 1], [1, 1, 2.5], (50, 3, 3)) if not outputs else outputs[0][2]
+        margin[:] = 0.1
+        kernel.slope[0] = SLOPE
+        outputs.append((camera.copy(), body.copy(), occluders.copy(), [a.copy() for a in kernel.evaluate(50)]))
+    for interpreted, native in zip(outputs[0][3], outputs[1][3], strict=True):
+        np.testing.assert_allclose(native, interpreted, rtol=1e-13, atol=1e-13)
+    monkeypatch.setattr(kernel_cache, "_compiler", lambda: None)
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        function = kernel_cache.compiled(weight_kernel(model, 2))
+    assert function.name() == "weight2"

@@ -44,6 +44,12 @@ def register(subparsers) -> None:
                 help="candidates of the sampling planners (default: calibrated to the SQP's step time)",
             )
             sub.add_argument(
+                "--pruning",
+                choices=("on", "off", "auto"),
+                default=None,
+                help="planner.pruning of every scenario: pair pruning on, off or auto (default: the scenario's)",
+            )
+            sub.add_argument(
                 "--methods",
                 default="ours,no-occlusion,random,lattice,level-based,hover",
                 help="comma-separated planners, one column each (default ours,no-occlusion,random,lattice,level-based,"
@@ -116,6 +122,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         workers=args.workers,
         samples=getattr(args, "samples", None),
         quiet=args.quiet,
+        pruning=getattr(args, "pruning", None),
     )
     kwargs = {}
     if args.experiment_name == "table1":

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from occtrack.experiments.paper_values import TABLE1
-from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_samples
+from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_pruning, with_samples
 from occtrack.experiments.statistics import confidence_interval, paired_difference
 from occtrack.metrics import run_metrics, summarize
 from occtrack.scenario import load_scenario, scenario_from_mapping, scenario_to_mapping
@@ -33,6 +33,7 @@ class ExperimentOptions:
     workers: int = 2
     samples: int | None = None  # None: calibrated to the SQP's step time
     quiet: bool = False
+    pruning: str | None = None  # planner.pruning of every scenario (on, off, auto); None: the scenario's
 
 
 def _grid(groups: dict[str, tuple], options: ExperimentOptions) -> dict[str, list]:
@@ -110,7 +111,7 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
     """Table I: 3 quadrotors x trajectories x methods: mean and max tracking error with 95 %
     intervals, mean squared error, mean target covariance trace, the paper's values, and the
     paired per-seed difference of ``ours`` against every other method."""
-    scenarios = {name: load_scenario(name) for name in trajectories}
+    scenarios = {name: with_pruning(load_scenario(name), options.pruning) for name in trajectories}
     samples = options.samples
     sqp_ms = None
     if samples is None and any(m in ("random", "lattice") for m in methods):

@@ -89,6 +89,15 @@ def calibrate_samples(scenario: Scenario, steps: int = 25, seed: int = 0) -> tup
     return max(1, int(round(sqp_ms / per_candidate))), sqp_ms
 
 
+def with_pruning(scenario: Scenario, pruning: str | None) -> Scenario:
+    """``scenario`` with ``planner.pruning`` set to ``pruning`` (unchanged for None)."""
+    import dataclasses
+
+    if pruning is None:
+        return scenario
+    return scenario.replace(planner=dataclasses.replace(scenario.planner, pruning=pruning))
+
+
 def with_samples(scenario: Scenario, samples: int) -> Scenario:
     """``scenario`` with ``planner.samples`` set to ``samples``."""
     import dataclasses
