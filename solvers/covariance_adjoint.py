@@ -25,7 +25,9 @@ for ``h = 2``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg.lapack import dgetrf, dgetrs
@@ -33,7 +35,7 @@ from scipy.linalg.lapack import dgetrf, dgetrs
 from occtrack.models import GLOBAL_CAMERA, TARGET, TeamModel
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class InformationPattern:
     """State indices ``beta`` (body) and ``kappa`` (camera) of each axis of each measurement,
     ``(count, 3)``; ``H_m``'s row ``a`` is ``e_beta - e_kappa``, and index ``dim`` stands for a
@@ -55,21 +57,25 @@ class InformationPattern:
                 kappa[row] = range(3 * m.camera, 3 * m.camera + 3)
         return cls(beta, kappa, dim)
 
+    @cached_property
+    def _flat(self) -> np.ndarray:
+        size = self.dim + 1
+        b, k = self.beta.ravel(), self.kappa.ravel()
+        return np.concatenate([b * size + b, k * size + k, b * size + k, k * size + b])
+
     def information(self, weights: np.ndarray) -> np.ndarray:
         """``Lambda = sum_m w_m H_m^T H_m`` (dim x dim)."""
         size = self.dim + 1
         w = np.repeat(np.asarray(weights, float), 3)
-        b, k = self.beta.ravel(), self.kappa.ravel()
-        flat = np.concatenate([b * size + b, k * size + k, b * size + k, k * size + b])
         values = np.concatenate([w, w, -w, -w])
-        full = np.bincount(flat, weights=values, minlength=size * size).reshape(size, size)
+        full = np.bincount(self._flat, weights=values, minlength=size * size).reshape(size, size)
         return full[: self.dim, : self.dim]
 
     def weight_adjoint(self, FV: np.ndarray, S: np.ndarray) -> np.ndarray:
         """``<Lambda_bar, H_m^T H_m>`` for ``Lambda_bar = -(F V) S (F V)^T``, per measurement."""
         padded = np.vstack([FV, np.zeros((1, FV.shape[1]))])
         D = padded[self.beta] - padded[self.kappa]  # (count, 3, r): H_m F V
-        return -np.einsum("mar,rs,mas->m", D, S, D)
+        return -np.einsum("mar,mar->m", D @ S, D)
 
 
 def _factor(matrix: np.ndarray):
@@ -94,6 +100,7 @@ class Forward:
     traces: np.ndarray  # tr(T F_k T^T), k = 1..h
 
 
+@functools.lru_cache(maxsize=32)
 def _target_transition(model: TeamModel) -> tuple[slice, np.ndarray]:
     """``(block, D)`` with ``A = I + P D P^T``, ``P`` the target's block of the state."""
     block = model.layout.target

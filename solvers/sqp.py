@@ -6,8 +6,8 @@ every iterate is feasible and the merit function is the cost itself. Each iterat
     min_d  g^T d + 1/2 d^T B d   s.t.  max(lower - w, -r) <= d <= min(upper - w, r)
 
 with DAQP (:class:`DaqpBoxQP`, a dual active-set method: exact, and 3-5 times faster on these
-dense QPs) or OSQP (:class:`BoxQP`, set up once, then only its vectors and Hessian values are
-updated; ``SQPSettings.qp_solver``), accepts the
+dense QPs; the default from 60 variables) or OSQP (:class:`BoxQP`, set up once, then only its
+vectors and Hessian values are updated; ``SQPSettings.qp_solver``), accepts the
 step when the actual decrease is at least ``improve_ratio`` of the predicted one, and grows or
 shrinks the trust box ``r`` (Patil et al.'s penalty SQP, as in the authors' public
 belief-space planning code; docs/planner.md gives the values). ``B`` is a damped BFGS approximation
@@ -32,6 +32,10 @@ import scipy.sparse as sparse
 
 from solvers.base import PlanStatus
 
+#: ``auto`` uses DAQP from this many variables on (10 quadrotors at horizon 2) and OSQP below,
+#: so the plans of the shipped 3-quadrotor scenarios stay those of the earlier releases.
+DAQP_MIN_VARIABLES = 60
+
 
 class QPSolver(enum.StrEnum):
     """Which solver the SQP's box-constrained QPs go to."""
@@ -41,6 +45,8 @@ class QPSolver(enum.StrEnum):
     DAQP = "daqp"
     #: OSQP (ADMM) followed by an exact polish on its active set.
     OSQP = "osqp"
+    #: DAQP from :data:`DAQP_MIN_VARIABLES` variables on, OSQP below.
+    AUTO = "auto"
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,7 @@ class SQPSettings:
     rescale_initial: bool = True
     qp_tolerance: float = 1e-4
     qp_max_iterations: int = 400
-    qp_solver: QPSolver = QPSolver.DAQP
+    qp_solver: QPSolver = QPSolver.AUTO
 
 
 @dataclass
@@ -179,7 +185,10 @@ class DaqpBoxQP:
 
 def box_qp(size: int, settings: SQPSettings):
     """The QP solver of ``settings`` for ``size`` variables."""
-    if QPSolver(settings.qp_solver) is QPSolver.DAQP:
+    kind = QPSolver(settings.qp_solver)
+    if kind is QPSolver.AUTO:
+        kind = QPSolver.DAQP if size >= DAQP_MIN_VARIABLES else QPSolver.OSQP
+    if kind is QPSolver.DAQP:
         return DaqpBoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
     return BoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
 

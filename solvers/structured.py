@@ -88,10 +88,10 @@ class StructuredProblem:
                     kernel.views(h * len(rows)),
                 )
             )
-        # Where each kernel output's adjoint goes in the flattened position table.
-        self._scatter = np.concatenate(
-            [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups] or [np.zeros(0, int)]
-        )
+        # Where each kernel output's adjoint goes in the flattened position table (row, axis).
+        rows_of = [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups]
+        rows_all = np.concatenate(rows_of) if rows_of else np.zeros(0, int)
+        self._scatter = (3 * rows_all[:, None] + np.arange(3)[None, :]).ravel()
         first, second = np.triu_indices(n, 1)
         self._pairs = (first, second)
         # Incidence of the pairs: the collision gradient is one product with it.
@@ -149,21 +149,16 @@ class StructuredProblem:
             return total, None
         seeds = covariance_backward(model, forward, [self.pattern] * h, cfg.alpha, self.target_rows)
         seeds = np.stack(seeds)  # (h, active)
-        indices, values = [], []
+        values = []
         for group, d_camera, d_body, d_occluders in partials:
             seed = seeds[:, group.rows].ravel()
-            indices += [group.cameras, group.bodies, group.occluders.ravel()]
-            values += [
-                d_camera * seed[:, None],
-                d_body * seed[:, None],
-                (d_occluders * seed[:, None, None]).reshape(-1, 3),
-            ]
-        adj = np.zeros((h, self.table_rows, 3))
-        if indices:
-            index, value = np.concatenate(indices), np.concatenate(values)
-            size = h * self.table_rows
-            for axis in range(3):
-                adj[..., axis] = np.bincount(index, weights=value[:, axis], minlength=size).reshape(h, self.table_rows)
+            values += [d_camera * seed[:, None], d_body * seed[:, None], d_occluders * seed[:, None, None]]
+        size = h * self.table_rows * 3
+        if values:
+            value = np.concatenate([v.ravel() for v in values])
+            adj = np.bincount(self._scatter, weights=value, minlength=size).reshape(h, self.table_rows, 3)
+        else:
+            adj = np.zeros((h, self.table_rows, 3))
         adj[:, :n] += cfg.beta * collision_grad
         adj_means = np.zeros((h, self.dim))
         adj_means[:, : 3 * n] = adj[:, :n].reshape(h, -1)
