@@ -92,6 +92,18 @@ class StructuredProblem:
         rows_of = [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups]
         rows_all = np.concatenate(rows_of) if rows_of else np.zeros(0, int)
         self._scatter = (3 * rows_all[:, None] + np.arange(3)[None, :]).ravel()
+        # The adjoint contributions are written into one buffer, in the order of _scatter.
+        self._values = np.empty(len(self._scatter))
+        self._value_views = []
+        start = 0
+        for g in self.groups:
+            count = len(g.cameras)
+            sizes = (3 * count, 3 * count, 3 * count * g.slots)
+            views = []
+            for size, shape in zip(sizes, ((count, 3), (count, 3), (count, g.slots, 3)), strict=True):
+                views.append(self._values[start : start + size].reshape(shape))
+                start += size
+            self._value_views.append(views)
         first, second = np.triu_indices(n, 1)
         self._pairs = (first, second)
         # Incidence of the pairs: the collision gradient is one product with it.
@@ -149,16 +161,15 @@ class StructuredProblem:
             return total, None
         seeds = covariance_backward(model, forward, [self.pattern] * h, cfg.alpha, self.target_rows)
         seeds = np.stack(seeds)  # (h, active)
-        values = []
-        for group, d_camera, d_body, d_occluders in partials:
+        for (group, d_camera, d_body, d_occluders), (v_camera, v_body, v_occluders) in zip(
+            partials, self._value_views, strict=True
+        ):
             seed = seeds[:, group.rows].ravel()
-            values += [d_camera * seed[:, None], d_body * seed[:, None], d_occluders * seed[:, None, None]]
+            np.multiply(d_camera, seed[:, None], out=v_camera)
+            np.multiply(d_body, seed[:, None], out=v_body)
+            np.multiply(d_occluders, seed[:, None, None], out=v_occluders)
         size = h * self.table_rows * 3
-        if values:
-            value = np.concatenate([v.ravel() for v in values])
-            adj = np.bincount(self._scatter, weights=value, minlength=size).reshape(h, self.table_rows, 3)
-        else:
-            adj = np.zeros((h, self.table_rows, 3))
+        adj = np.bincount(self._scatter, weights=self._values, minlength=size).reshape(h, self.table_rows, 3)
         adj[:, :n] += cfg.beta * collision_grad
         adj_means = np.zeros((h, self.dim))
         adj_means[:, : 3 * n] = adj[:, :n].reshape(h, -1)
