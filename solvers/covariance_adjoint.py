@@ -47,15 +47,9 @@ class InformationPattern:
 
     @classmethod
     def of(cls, model: TeamModel, indices: np.ndarray) -> InformationPattern:
-        layout, dim = model.layout, model.layout.dim
-        t = layout.target.start
-        beta, kappa = np.full((len(indices), 3), dim), np.full((len(indices), 3), dim)
-        for row, index in enumerate(indices):
-            m = model.measurements[int(index)]
-            beta[row] = [t, t + 1, dim] if m.body == TARGET else range(3 * m.body, 3 * m.body + 3)
-            if m.camera != GLOBAL_CAMERA:
-                kappa[row] = range(3 * m.camera, 3 * m.camera + 3)
-        return cls(beta, kappa, dim)
+        beta_all, kappa_all = _all_indices(model)
+        indices = np.asarray(indices, dtype=int)
+        return cls(beta_all[indices], kappa_all[indices], model.layout.dim)
 
     @cached_property
     def _flat(self) -> np.ndarray:
@@ -89,6 +83,20 @@ def _factor(matrix: np.ndarray):
 def _solve(factor, rhs: np.ndarray, trans: int = 0) -> np.ndarray:
     x, info = dgetrs(factor[0], factor[1], rhs, trans=trans)
     return x
+
+
+@functools.lru_cache(maxsize=32)
+def _all_indices(model: TeamModel) -> tuple[np.ndarray, np.ndarray]:
+    """``beta`` and ``kappa`` of every measurement of ``model`` (see :class:`InformationPattern`)."""
+    layout, dim = model.layout, model.layout.dim
+    t = layout.target.start
+    count = len(model.measurements)
+    beta, kappa = np.full((count, 3), dim), np.full((count, 3), dim)
+    for row, m in enumerate(model.measurements):
+        beta[row] = [t, t + 1, dim] if m.body == TARGET else range(3 * m.body, 3 * m.body + 3)
+        if m.camera != GLOBAL_CAMERA:
+            kappa[row] = range(3 * m.camera, 3 * m.camera + 3)
+    return beta, kappa
 
 
 @dataclass

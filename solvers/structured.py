@@ -70,8 +70,10 @@ class StructuredProblem:
         counts = np.array([len(o) for o in active.occluders], dtype=int)
         for slot, rows in group_by_slots(counts, h, compiled):
             occ = np.full((len(rows), slot), n + 2, dtype=int)
-            for i, r in enumerate(rows):
-                occ[i, : len(active.occluders[r])] = active.occluders[r]
+            lengths = counts[rows]
+            if lengths.any():  # fill each row's first len(occluders) slots, all at once
+                filled = np.arange(slot)[None, :] < lengths[:, None]
+                occ[filled] = np.concatenate([active.occluders[r] for r in rows])
             target = bodies[kept[rows]] == n
             kernel = mapped_kernel(model, slot, capacity(h * len(rows)), compiled)
             if any(g.kernel is kernel for g in self.groups):  # outputs are views: one kernel per group
