@@ -166,6 +166,11 @@ class TargetSettings:
         min=0.0,
         exclusive_min=True,
     )
+    adapt_accel: bool = setting(
+        True,
+        doc="the filter raises the acceleration noise while target innovations say the target manoeuvres harder "
+        "than accel_std (normalised innovation squared above its mean; never below accel_std; occtrack.maneuver)",
+    )
 
 
 @dataclass(frozen=True)

@@ -191,11 +191,14 @@ class TeamEstimator:
         self.cov: np.ndarray | None = None
         self.t: float | None = None
         self.fused = 0  # messages fused
+        self.adaptation = None  # occtrack.maneuver.ManeuverAdaptation of the target's acceleration noise
 
     def fuse(self, message: MeasurementMessage) -> PlanRequest:
         """Apply one message; returns the belief after it (``SchemaError`` on a bad message,
         in which case the state is unchanged)."""
-        from occtrack.belief import predict, update
+        from dataclasses import replace
+
+        from occtrack.maneuver import ManeuverAdaptation, ManeuverSettings, predict_adapted, update_adapted
         from occtrack.models import TeamModel
         from occtrack.tracking import Workspace, bound_to_workspace
 
@@ -216,10 +219,13 @@ class TeamEstimator:
             ]
         )
         model = self.model if key == self.model_key else TeamModel.from_scenario(scenario)
+        fresh = ManeuverAdaptation(ManeuverSettings.from_scenario(scenario))
         if message.init is not None:
             mean, cov = message.init.mean, np.array(message.init.cov)
+            adaptation = fresh
         elif self.mean is None or key != self.model_key:
             mean, cov = default_belief(scenario, model)
+            adaptation = fresh
         else:
             if self.t is not None and message.t <= self.t:
                 raise SchemaError(
@@ -227,6 +233,8 @@ class TeamEstimator:
                     f"t: {float(message.t)!r} is not after the last fused message's t = {float(self.t)!r}",
                 )
             mean, cov = self.mean, self.cov
+            # A copy: a message refused half-way must leave the team's state unchanged.
+            adaptation = replace(self.adaptation) if self.adaptation is not None else fresh
         n = model.layout.n_quads
         by_label = {m.label: m for m in model.measurements}
         for i, obs in enumerate(message.measurements):
@@ -237,9 +245,10 @@ class TeamEstimator:
         if message.u is not None:
             if message.u.shape != (n, 3):
                 raise SchemaError("wrong_dimension", f"u: expected {n} rows of [vx, vy, vz], got {message.u.shape[0]}")
-            mean, cov = predict(model, mean, cov, np.asarray(message.u, dtype=float).reshape(-1))
+            mean, cov = predict_adapted(model, mean, cov, np.asarray(message.u, dtype=float).reshape(-1), adaptation)
         for obs in message.measurements:
-            mean, cov = update(model, mean, cov, by_label[obs.label], 1.0, np.asarray(obs.z, dtype=float))
+            z = np.asarray(obs.z, dtype=float)
+            mean, cov = update_adapted(model, mean, cov, by_label[obs.label], z, adaptation)
         if np.all(np.isfinite(mean)) and np.all(np.isfinite(cov)):
             mean, cov = bound_to_workspace(
                 mean, cov, model.layout.target, Workspace.from_bounds(scenario.tracking.workspace)
@@ -251,6 +260,7 @@ class TeamEstimator:
             )
         self.model, self.scenario, self.model_key = model, scenario, key
         self.mean, self.cov, self.t = mean, cov, message.t
+        self.adaptation = adaptation
         self.fused += 1
         return self.belief()
 

@@ -1,12 +1,14 @@
 """Measurement mode: every message is fused in order by the service's joint EKF, which must
-match the simulator's EKF (predict with u, then sequential updates) run in-process."""
+match the simulator's EKF (predict with u, then sequential updates, the target's acceleration noise
+adapted as in occtrack.maneuver) run in-process."""
 
 import json
 
 import numpy as np
 import pytest
 
-from occtrack.belief import initial_covariance, predict, update
+from occtrack.belief import initial_covariance
+from occtrack.maneuver import ManeuverAdaptation, ManeuverSettings, predict_adapted, update_adapted
 from occtrack.models import TeamModel
 from occtrack.scenario import load_scenario
 from occtrack.visibility import true_visibility
@@ -39,11 +41,12 @@ def synthetic_run(steps=12, seed=1):
 
 def local_ekf(model, mean, cov, messages):
     by_label = {m.label: m for m in model.measurements}
+    adaptation = ManeuverAdaptation(ManeuverSettings())
     out = []
     for t, u, obs in messages:
-        mean, cov = predict(model, mean, cov, u)
+        mean, cov = predict_adapted(model, mean, cov, u, adaptation)
         for label, z in obs:
-            mean, cov = update(model, mean, cov, by_label[label], 1.0, z)
+            mean, cov = update_adapted(model, mean, cov, by_label[label], z, adaptation)
         out.append((t, mean, cov))
     return out
 

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from occtrack.belief import initial_covariance, predict, update
+from occtrack.belief import initial_covariance
+from occtrack.maneuver import ManeuverAdaptation, ManeuverSettings, predict_adapted, update_adapted
 from occtrack.models import TeamModel
 from occtrack.scenario import Scenario
 from occtrack.sim.planner import Plan
@@ -53,6 +54,7 @@ class RunLog:
     lost_std: float = 0.15  # m, the scenario's loss criterion (occtrack.tracking)
     found_std: float = 0.1  # m
     quads_cov: np.ndarray | None = None  # (K+1, n, 3, 3), each quadrotor's position covariance block, m^2
+    accel_scale: np.ndarray | None = None  # (K+1,), factor on the target's acceleration variance (occtrack.maneuver)
 
     @property
     def steps(self) -> int:
@@ -128,7 +130,9 @@ def simulate(
         measurement_labels=tuple(m.label for m in model.measurements),
         lost_std=scenario.tracking.lost_std,
         found_std=scenario.tracking.found_std,
+        accel_scale=np.ones(steps + 1),
     )
+    adaptation = ManeuverAdaptation(ManeuverSettings.from_scenario(scenario))
     _record(log, 0, model, truth, mean, cov)
     planner.reset()
     motion_std = model.quad_motion_std * model.dt
@@ -146,16 +150,17 @@ def simulate(
 
         truth[layout.quads] += u * model.dt + rng["motion"].normal(0.0, motion_std, 3 * n)
         truth[layout.target] = target[k + 1]
-        mean, cov = predict(model, mean, cov, u)
+        mean, cov = predict_adapted(model, mean, cov, u, adaptation)
         visible = true_visibility(model, truth)
         log.visible[k] = visible
         for index in np.flatnonzero(visible):
             measurement = model.measurements[index]
             variance = model.noise_variance(model.distance_sq(truth, measurement))
             z = measurement.H @ truth + rng["measurement"].normal(0.0, np.sqrt(variance), 3)
-            mean, cov = update(model, mean, cov, measurement, 1.0, z)
+            mean, cov = update_adapted(model, mean, cov, measurement, z, adaptation)
         mean, cov = bound_to_workspace(mean, cov, layout.target, workspace)
         _record(log, k + 1, model, truth, mean, cov)
+        log.accel_scale[k + 1] = adaptation.scale
         if on_step is not None:
             on_step(k)
     if observer is not None:
