@@ -15,7 +15,8 @@ def run_metrics(log) -> dict:
     """Per-run figures: planar tracking error (mean, max), mean target covariance trace, step
     time, and the target losses by the belief's criterion (:func:`occtrack.tracking.loss_episodes`,
     over steps ``1..K``: ``lost_steps``, ``losses`` episodes, ``reacquire_s`` durations of the
-    episodes that ended, ``lost_at_end``)."""
+    episodes that ended, ``lost_at_end``) and the factor the filter learnt on the stated
+    acceleration std (``accel_std_factor_median``, ``_max``; 1 when it never adapted)."""
     errors = log.errors
     episodes = loss_episodes(log.cov_traces[1:], log.lost_std, log.found_std)
     return {
@@ -35,7 +36,15 @@ def run_metrics(log) -> dict:
         "losses": len(episodes),
         "reacquire_s": [round((e.end - e.start) * log.dt, 6) for e in episodes if e.end is not None],
         "lost_at_end": bool(episodes and episodes[-1].end is None),
+        # The factor the filter learnt on the stated acceleration std (occtrack.maneuver).
+        "accel_std_factor_median": _accel_factor(log, np.median),
+        "accel_std_factor_max": _accel_factor(log, np.max),
     }
+
+
+def _accel_factor(log, fn) -> float:
+    scale = getattr(log, "accel_scale", None)
+    return float(np.sqrt(fn(scale))) if scale is not None and len(scale) else 1.0
 
 
 def log_target_columns(log) -> np.ndarray:
