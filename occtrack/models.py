@@ -16,6 +16,7 @@ Measurements (Sec. III-B.4), all linear ``z = H x + r``:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -119,9 +120,13 @@ class TeamModel:
     max_speed: float
     view: ViewGeometry
     body_radius: float
+    #: Ground clearance and ceiling of the quadrotors (m), :attr:`Scenario.altitude_bounds`.
+    min_altitude: float = 0.0
+    max_altitude: float = math.inf
 
     @classmethod
     def from_scenario(cls, scenario) -> TeamModel:
+        floor, ceiling = scenario.altitude_bounds
         return cls(
             layout=StateLayout(scenario.n_quads),
             dt=scenario.dt,
@@ -133,6 +138,8 @@ class TeamModel:
             max_speed=scenario.quadrotors.max_speed,
             view=ViewGeometry.from_camera(scenario.camera),
             body_radius=scenario.quadrotors.body_radius,
+            min_altitude=floor,
+            max_altitude=ceiling,
         )
 
     @cached_property
@@ -198,6 +205,17 @@ class TeamModel:
         camera = self.camera_position(x, measurement.camera)
         body = self.body_position(x, measurement.body)
         return sum((b - c) * (b - c) for b, c in zip(body, camera, strict=True))
+
+    def hold_altitude(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Controls ``u`` ``(n, 3)`` with their vertical part limited so that the altitudes ``z``
+        ``(n,)`` move no farther than the altitude bounds in one step (and back towards them
+        from outside), within ``|u| <= max_speed``: the quadrotors' altitude hold."""
+        u = np.array(u, dtype=float).reshape(-1, 3)
+        z = np.asarray(z, dtype=float).ravel()
+        low = np.clip((self.min_altitude - z) / self.dt, -self.max_speed, self.max_speed)
+        high = np.clip((self.max_altitude - z) / self.dt, -self.max_speed, self.max_speed)
+        u[:, 2] = np.clip(u[:, 2], low, np.maximum(high, low))
+        return u
 
     def clip_controls(self, u: np.ndarray) -> np.ndarray:
         """Controls inside the box ``|u| <= max_speed`` (paper Sec. IV), NaN replaced by 0."""

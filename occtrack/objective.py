@@ -3,6 +3,9 @@
     J = sum_{k=1..h} [alpha tr(Sigma_k^targ) + beta c_col(x_k)] + sum_{k=0..h-1} gamma |u_k|^2,
     c_col(x) = sum_{i<j} max(d_max - |x_j - x_i|^2, 0),
 
+plus, an extension of the paper, ``w_alt sum_{k=1..h} c_alt(x_k)`` (:func:`altitude_penalty`),
+which keeps planned altitudes between the ground clearance and the ceiling;
+
 along the maximum-likelihood belief trajectory (Sec. III-A, after Platt et al.): the mean
 follows ``f(x, u, 0)``, the covariance is predicted (Eq. 5d) and updated with every
 measurement weighted by its availability (Eqs. 5b, 5c, 7). The terms at ``k = 0`` of the
@@ -11,6 +14,7 @@ paper's sum do not depend on the controls and are left out.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,10 +32,11 @@ class CostWeights:
     beta: float = field(default=1e2, metadata={"unit": "1/m^2", "doc": "weight of the collision cost"})
     gamma: float = field(default=1.0, metadata={"unit": "s^2/m^2", "doc": "weight of |u|^2"})
     collision_distance_sq: float = field(default=0.5, metadata={"unit": "m^2", "doc": "d_max"})
+    altitude: float = field(default=0.0, metadata={"unit": "1/m^2", "doc": "weight of altitude_penalty"})
 
     @classmethod
     def from_settings(cls, planner) -> CostWeights:
-        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq)
+        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq, planner.altitude_weight)
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,7 @@ class CostTerms:
     traces: list = field(metadata={"unit": "m^2", "doc": "tr(Sigma_k^targ) for k = 1..h"})
     collision: Any = field(metadata={"unit": "m^2", "doc": "sum over k = 1..h of c_col(x_k)"})
     effort: Any = field(metadata={"unit": "m^2/s^2", "doc": "sum over k = 0..h-1 of |u_k|^2"})
+    altitude: Any = field(default=0.0, metadata={"unit": "m^2", "doc": "sum over k = 1..h of altitude_penalty"})
 
 
 #: ``sensing(mean) -> (information weights, c_col)`` at a planned mean: the weight
@@ -57,6 +63,21 @@ def collision_cost(quads: Sequence[Any], d_max: float) -> Any:
             gap = quads[j] - quads[i]
             ops = ops_for(gap)
             total = total + ops.maximum(d_max - ops.mm(gap.T, gap), 0.0)
+    return total
+
+
+def altitude_penalty(model: TeamModel, mean: Any) -> Any:
+    """``sum_i max(z_min - z_i, 0)^2 + max(z_i - z_max, 0)^2`` (m^2) over the quadrotors' altitudes
+    in ``mean``, with the model's altitude bounds: zero inside them and continuously
+    differentiable, so the SQP keeps planned altitudes inside (an infinite bound adds nothing)."""
+    n = model.layout.n_quads
+    z = mean[2 : 3 * n : 3]
+    ops = ops_for(z)
+    total = 0.0
+    for bound, sign in ((model.min_altitude, 1.0), (model.max_altitude, -1.0)):
+        if math.isfinite(bound):
+            excess = ops.maximum(sign * (bound - z), 0.0)
+            total = total + ops.mm(excess.T, excess)
     return total
 
 
@@ -84,7 +105,7 @@ def belief_space_cost(
     observation, which leaves the mean in place, so the sequential updates of Eqs. 5b-5c are
     one information-form update (:func:`occtrack.belief.information_update`).
     """
-    traces, collision, effort = [], 0.0, 0.0
+    traces, collision, effort, altitude = [], 0.0, 0.0, 0.0
     for u in controls:
         mean, cov = predict(model, mean, cov, u)
         information_weights, step_collision = sensing(mean)
@@ -92,5 +113,9 @@ def belief_space_cost(
         traces.append(target_cov_trace(model, cov))
         collision = collision + step_collision
         effort = effort + ops_for(u).mm(u.T, u)
+        if weights.altitude:
+            altitude = altitude + altitude_penalty(model, mean)
     total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
-    return CostTerms(total, traces, collision, effort)
+    if weights.altitude:  # a separate sum, so that the other terms' rounding is as without it
+        total = total + weights.altitude * altitude
+    return CostTerms(total, traces, collision, effort, altitude)

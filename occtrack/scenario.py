@@ -65,6 +65,12 @@ class Scenario:
         """Altitude of a search for a lost target (m): the setting, or 0.3 m below the far plane."""
         return self.tracking.search_altitude or max(self.camera.far - 0.3, self.camera.near + 0.1)
 
+    @property
+    def altitude_bounds(self) -> tuple[float, float]:
+        """Ground clearance and ceiling of the quadrotors (m), the ceiling's default resolved."""
+        ceiling = self.quadrotors.max_altitude or self.global_camera.position[2] - self.camera.near
+        return self.quadrotors.min_altitude, ceiling
+
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
@@ -92,12 +98,22 @@ def check_scenario(scenario: Scenario) -> Scenario:
     if outside:
         raise InputError(f"trajectory: {outside} lies outside tracking.workspace {list(scenario.tracking.workspace)}")
     camera_z = scenario.global_camera.position[2]
+    floor, ceiling = scenario.altitude_bounds
+    if scenario.quadrotors.max_altitude and ceiling >= camera_z:
+        raise InputError(f"quadrotors.max_altitude: {ceiling:g} m is not below the global camera ({camera_z:g} m)")
+    if floor >= ceiling:
+        raise InputError(f"quadrotors.min_altitude: {floor:g} m is not below the ceiling ({ceiling:g} m)")
     for index, (_, _, z) in enumerate(scenario.quadrotors.start_positions()):
         if z <= 0.0:
             raise InputError(f"quadrotors.initial_positions[{index}]: z = {z:g} m is not above the ground (z > 0)")
         if z >= camera_z:
             raise InputError(
                 f"quadrotors.initial_positions[{index}]: z = {z:g} m is not below the global camera ({camera_z:g} m)"
+            )
+        if not floor <= z <= ceiling:
+            raise InputError(
+                f"quadrotors.initial_positions[{index}]: z = {z:g} m is outside the altitude bounds "
+                f"[{floor:g}, {ceiling:g}] m (quadrotors.min_altitude, quadrotors.max_altitude)"
             )
     if scenario.tracking.search_altitude > scenario.camera.far:
         raise InputError(

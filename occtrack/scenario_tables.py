@@ -106,6 +106,20 @@ class QuadrotorSettings:
     initial_std: float = setting(
         0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
     )
+    min_altitude: float = setting(
+        0.05,
+        unit="m",
+        doc="ground clearance: the optimising planners are penalised below it (planner.altitude_weight) and the "
+        "simulator holds every quadrotor at or above it (default: the cameras' near depth)",
+        min=0.0,
+    )
+    max_altitude: float = setting(
+        0.0,
+        unit="m",
+        doc="ceiling, held like min_altitude, below the global camera; 0: the global camera's height minus "
+        "camera.near (3.95 m by default: the highest altitude the global camera still sees)",
+        min=0.0,
+    )
 
     def __post_init__(self) -> None:
         if self.initial_positions and len(self.initial_positions) != self.count:
@@ -233,6 +247,13 @@ class PlannerSettings:
         doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)",
         min=0.0,
         exclusive_min=True,
+    )
+    altitude_weight: float = setting(
+        1.0e6,
+        unit="1/m^2",
+        doc="weight of the altitude penalty added to Eq. 6: sum over the horizon of max(z_min - z, 0)^2 + "
+        "max(z - z_max, 0)^2, z_min and z_max the quadrotors' min_altitude and max_altitude",
+        min=0.0,
     )
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
     visibility_margin_time: float = setting(

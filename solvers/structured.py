@@ -159,6 +159,9 @@ class StructuredProblem:
         collision, collision_grad = _collision(table[:, :n], self._pairs, self._incidence, cfg.collision_distance_sq)
         effort = float(np.sum(u * u))
         total = float(cfg.alpha * forward.traces.sum() + cfg.beta * collision + cfg.gamma * effort)
+        if cfg.altitude:
+            altitude, altitude_grad = _altitude(table[:, :n, 2], model.min_altitude, model.max_altitude)
+            total += cfg.altitude * altitude
         if not gradient:
             return total, None
         seeds = covariance_backward(model, forward, [self.pattern] * h, cfg.alpha, self.target_rows)
@@ -173,6 +176,8 @@ class StructuredProblem:
         size = h * self.table_rows * 3
         adj = np.bincount(self._scatter, weights=self._values, minlength=size).reshape(h, self.table_rows, 3)
         adj[:, :n] += cfg.beta * collision_grad
+        if cfg.altitude:
+            adj[:, :n, 2] += cfg.altitude * altitude_grad
         adj_means = np.zeros((h, self.dim))
         adj_means[:, : 3 * n] = adj[:, :n].reshape(h, -1)
         adj_means[:, 3 * n : 3 * n + 2] = adj[:, n, :2]
@@ -196,3 +201,11 @@ def _collision(quads: np.ndarray, pairs, incidence: np.ndarray, d_max: float) ->
     # d/dx_i (d_max - |x_j - x_i|^2) = +2 (x_j - x_i), d/dx_j = -2 (x_j - x_i)
     contrib = np.where(close[..., None], 2.0 * gaps, 0.0)
     return total, np.einsum("pn,kpa->kna", incidence, contrib)
+
+
+def _altitude(z: np.ndarray, floor: float, ceiling: float) -> tuple[float, np.ndarray]:
+    """:func:`occtrack.objective.altitude_penalty` summed over the planned altitudes ``z``
+    ``(h, n)`` (m), and its gradient with respect to them."""
+    below = np.maximum(floor - z, 0.0)
+    above = np.maximum(z - ceiling, 0.0) if np.isfinite(ceiling) else np.zeros_like(z)
+    return float(np.sum(below * below) + np.sum(above * above)), 2.0 * (above - below)

@@ -1,7 +1,9 @@
 """Closed-loop simulation: truth, true sensors with occlusions, the joint EKF and a planner (paper Sec. IV).
 
 One step ``k -> k + 1``: the planner sees the belief at ``t_k`` and returns controls; the
-first control is clipped to the bounds and applied to the true quadrotors with motion noise;
+first control is clipped to the bounds and to the altitude hold (:meth:`TeamModel.hold_altitude`,
+on the estimated altitudes) and applied to the true quadrotors with motion noise, the true
+altitudes then clipped to the ground clearance and ceiling;
 the target moves along its scenario trajectory; the EKF predicts with the same control;
 every camera-body pair that is truly visible (inside the frustum and in no shadow, at the
 true positions) yields a measurement with noise ``R(d_true)``; the EKF fuses them one by one
@@ -137,7 +139,8 @@ def simulate(
         started = time.perf_counter()
         plan = planner.plan(mean, cov, t)
         log.solve_ms[k] = (time.perf_counter() - started) * 1e3
-        u = model.clip_controls(plan.first).reshape(-1)
+        # The altitude hold acts on the estimate, as a quadrotor's own controller would.
+        u = model.hold_altitude(mean[layout.quads][2::3], model.clip_controls(plan.first)).reshape(-1)
         log.controls[k] = u.reshape(n, 3)
         log.statuses.append(plan.stats.status)
         log.iterations[k] = plan.stats.iterations
@@ -145,6 +148,12 @@ def simulate(
             observer(log, k, plan)
 
         truth[layout.quads] += u * model.dt + rng["motion"].normal(0.0, motion_std, 3 * n)
+        # Safety clip: motion noise or an estimate off by more than the hold's reach never takes
+        # a quadrotor below the ground clearance or above the ceiling.
+        altitudes = truth[layout.quads][2::3]
+        truth[layout.quads.start + 2 : layout.quads.stop : 3] = np.clip(
+            altitudes, model.min_altitude, model.max_altitude
+        )
         truth[layout.target] = target[k + 1]
         mean, cov = predict(model, mean, cov, u)
         visible = true_visibility(model, truth)
