@@ -63,7 +63,7 @@ def update(
     ops = ops_for(mean, cov, delta, z)
     H = ops.constant(measurement.H)
     if noise_variance is None:
-        noise_variance = model.noise_variance(model.distance_sq(mean, measurement))
+        noise_variance = model.measurement_variance(mean, measurement)
     P = ops.mm(cov, H.T)
     d2 = delta * delta
     S = d2 * ops.mm(H, P) + noise_variance * ops.eye(3)
@@ -105,8 +105,7 @@ def measurement_weights(model: TeamModel, mean: Any, deltas: Sequence[Any]) -> l
     """``delta_m^2 / r_m`` per measurement, with ``r_m`` the per-axis noise variance at ``mean``:
     the weight with which measurement ``m`` adds ``H_m^T H_m`` to the information matrix."""
     return [
-        delta * delta / model.noise_variance(model.distance_sq(mean, m))
-        for m, delta in zip(model.measurements, deltas, strict=True)
+        delta * delta / model.measurement_variance(mean, m) for m, delta in zip(model.measurements, deltas, strict=True)
     ]
 
 

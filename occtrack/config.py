@@ -146,7 +146,9 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str]]:
         if dataclasses.is_dataclass(annotation):
             rows.extend(describe(annotation, key))
             continue
-        if field.default is not _MISSING:
+        if field.default is None:
+            default = "(unset)"
+        elif field.default is not _MISSING:
             default = repr(field.default)
         elif field.default_factory is not _MISSING:
             default = repr(field.default_factory())
@@ -160,8 +162,9 @@ def to_mapping(settings: Any) -> dict[str, Any]:
     """Plain nested dict of a settings dataclass (tuples become lists), for JSON and TOML."""
 
     def plain(value: Any) -> Any:
-        if dataclasses.is_dataclass(value):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if dataclasses.is_dataclass(value):  # unset optional keys (None) are left out, as in a file
+            fields = dataclasses.fields(value)
+            return {f.name: plain(getattr(value, f.name)) for f in fields if getattr(value, f.name) is not None}
         if isinstance(value, tuple):
             return [plain(v) for v in value]
         return value

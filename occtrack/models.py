@@ -92,18 +92,38 @@ def measurement_matrix(layout: StateLayout, camera: int, body: int) -> np.ndarra
     return H
 
 
-def all_measurements(layout: StateLayout, include_global_target: bool = True) -> tuple[Measurement, ...]:
+def all_measurements(
+    layout: StateLayout, include_global_target: bool = True, global_camera: bool = True
+) -> tuple[Measurement, ...]:
     """Every camera-body pair, in the fusion order used everywhere: the global camera to each
     quadrotor, each quadrotor to each other quadrotor, each quadrotor to the target, and the
     global camera to the target (out of its 3 m range in the paper's set-up, but kept so that
-    other set-ups work)."""
+    other set-ups work). ``global_camera=False``: a team without one."""
     n = layout.n_quads
-    pairs = [(GLOBAL_CAMERA, j) for j in range(n)]
+    pairs = [(GLOBAL_CAMERA, j) for j in range(n)] if global_camera else []
     pairs += [(i, j) for i in range(n) for j in range(n) if i != j]
     pairs += [(i, TARGET) for i in range(n)]
-    if include_global_target:
+    if include_global_target and global_camera:
         pairs.append((GLOBAL_CAMERA, TARGET))
     return tuple(Measurement(c, b, measurement_matrix(layout, c, b)) for c, b in pairs)
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """One camera's field of view and noise ``R = sigma^2 (1 + k^2 d^4) I`` (Sec. IV; SI units)."""
+
+    view: ViewGeometry
+    noise_std: float
+    noise_growth: float
+
+    @classmethod
+    def from_camera(cls, camera) -> CameraModel:
+        """From a :class:`~occtrack.scenario.CameraSettings`."""
+        return cls(ViewGeometry.from_camera(camera), camera.noise_std, camera.noise_growth)
+
+    def noise_variance(self, distance_sq):
+        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``."""
+        return self.noise_std**2 * (1.0 + self.noise_growth**2 * distance_sq * distance_sq)
 
 
 @dataclass(frozen=True)
@@ -123,6 +143,12 @@ class TeamModel:
     #: Ground clearance and ceiling of the quadrotors (m), :attr:`Scenario.altitude_bounds`.
     min_altitude: float = 0.0
     max_altitude: float = math.inf
+    #: Each quadrotor's camera; empty: every one is ``view``, ``noise_std``, ``noise_growth``.
+    quad_cameras: tuple[CameraModel, ...] = ()
+    #: The global camera's; ``None``: as the quadrotors' default above.
+    global_camera_model: CameraModel | None = None
+    #: False: no global camera, and no measurements from it.
+    has_global_camera: bool = True
 
     @classmethod
     def from_scenario(cls, scenario) -> TeamModel:
@@ -140,11 +166,36 @@ class TeamModel:
             body_radius=scenario.quadrotors.body_radius,
             min_altitude=floor,
             max_altitude=ceiling,
+            quad_cameras=tuple(CameraModel.from_camera(scenario.quad_camera(i)) for i in range(scenario.n_quads)),
+            global_camera_model=CameraModel.from_camera(scenario.global_camera_optics),
+            has_global_camera=scenario.has_global_camera,
         )
 
     @cached_property
+    def default_camera(self) -> CameraModel:
+        return CameraModel(self.view, self.noise_std, self.noise_growth)
+
+    def camera_model(self, camera: int) -> CameraModel:
+        """The camera of quadrotor ``camera`` or of :data:`GLOBAL_CAMERA`."""
+        if camera == GLOBAL_CAMERA:
+            return self.global_camera_model or self.default_camera
+        return self.quad_cameras[camera] if self.quad_cameras else self.default_camera
+
+    @cached_property
+    def quad_views(self) -> tuple[ViewGeometry, ...]:
+        """Field of view of every quadrotor's camera."""
+        return tuple(self.camera_model(i).view for i in range(self.layout.n_quads))
+
+    @cached_property
+    def measurement_views(self) -> ViewGeometry:
+        """The view of every measurement's camera as one :class:`ViewGeometry` of arrays
+        ``(n_measurements,)``, for the vectorised signed distances and bounds."""
+        views = [self.camera_model(m.camera).view for m in self.measurements]
+        return ViewGeometry(*(np.array([getattr(v, f) for v in views], float) for f in ViewGeometry.FIELDS))
+
+    @cached_property
     def measurements(self) -> tuple[Measurement, ...]:
-        return all_measurements(self.layout)
+        return all_measurements(self.layout, global_camera=self.has_global_camera)
 
     @cached_property
     def information_patterns(self) -> np.ndarray:
@@ -182,9 +233,14 @@ class TeamModel:
             Q[v, v] = var * dt**2
         return Q
 
-    def noise_variance(self, distance_sq):
-        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``."""
-        return self.noise_std**2 * (1.0 + self.noise_growth**2 * distance_sq * distance_sq)
+    def noise_variance(self, distance_sq, camera: int | None = None):
+        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``
+        by ``camera`` (a quadrotor index or :data:`GLOBAL_CAMERA`; ``None``: the default camera)."""
+        return (self.default_camera if camera is None else self.camera_model(camera)).noise_variance(distance_sq)
+
+    def measurement_variance(self, x, measurement: Measurement):
+        """:meth:`noise_variance` of ``measurement`` at joint state ``x``, by its own camera."""
+        return self.noise_variance(self.distance_sq(x, measurement), measurement.camera)
 
     def camera_position(self, x, camera: int):
         """Camera position (3 items) given the joint state ``x`` (numeric or symbolic)."""

@@ -10,6 +10,7 @@ values are rejected with an :class:`~occtrack.errors.InputError` that names the 
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -20,6 +21,7 @@ from typing import Any
 from occtrack.config import describe, from_mapping, setting, to_mapping
 from occtrack.errors import InputError
 from occtrack.scenario_tables import (  # noqa: F401  (re-exported: a scenario's vocabulary)
+    CameraOverride,
     CameraSettings,
     GlobalCameraSettings,
     PlannerSettings,
@@ -65,10 +67,30 @@ class Scenario:
         """Altitude of a search for a lost target (m): the setting, or 0.3 m below the far plane."""
         return self.tracking.search_altitude or max(self.camera.far - 0.3, self.camera.near + 0.1)
 
+    def quad_camera(self, index: int) -> CameraSettings:
+        """The camera of quadrotor ``index``: ``[camera]`` with its ``quadrotors.cameras`` entry applied."""
+        cameras = self.quadrotors.cameras
+        return cameras[index].applied_to(self.camera) if cameras else self.camera
+
+    @property
+    def global_camera_optics(self) -> CameraSettings:
+        """The global camera's optics and noise: ``[camera]`` with ``[global_camera]``'s keys applied."""
+        return self.global_camera.applied_to(self.camera)
+
+    @property
+    def has_global_camera(self) -> bool:
+        return self.global_camera.enabled
+
     @property
     def altitude_bounds(self) -> tuple[float, float]:
-        """Ground clearance and ceiling of the quadrotors (m), the ceiling's default resolved."""
-        ceiling = self.quadrotors.max_altitude or self.global_camera.position[2] - self.camera.near
+        """Ground clearance and ceiling of the quadrotors (m), the ceiling's default resolved: the
+        global camera's height less its near depth, or without one the farthest quadrotor far plane."""
+        if self.quadrotors.max_altitude:
+            ceiling = self.quadrotors.max_altitude
+        elif self.has_global_camera:
+            ceiling = self.global_camera.position[2] - self.global_camera_optics.near
+        else:
+            ceiling = max(self.quad_camera(i).far for i in range(self.n_quads))
         return self.quadrotors.min_altitude, ceiling
 
     def replace(self, **changes: Any) -> Scenario:
@@ -97,7 +119,8 @@ def check_scenario(scenario: Scenario) -> Scenario:
     outside = trajectory_outside(scenario.trajectory, scenario.tracking.workspace)
     if outside:
         raise InputError(f"trajectory: {outside} lies outside tracking.workspace {list(scenario.tracking.workspace)}")
-    camera_z = scenario.global_camera.position[2]
+    _check_cameras(scenario)
+    camera_z = scenario.global_camera.position[2] if scenario.has_global_camera else math.inf
     floor, ceiling = scenario.altitude_bounds
     if scenario.quadrotors.max_altitude and ceiling >= camera_z:
         raise InputError(f"quadrotors.max_altitude: {ceiling:g} m is not below the global camera ({camera_z:g} m)")
@@ -121,6 +144,20 @@ def check_scenario(scenario: Scenario) -> Scenario:
             f"({scenario.camera.far} m); the ground would be out of view"
         )
     return scenario
+
+
+def _check_cameras(scenario: Scenario) -> None:
+    """Each camera's settings, once merged with ``[camera]``, must agree (near below far)."""
+    merged = [("global_camera", lambda: scenario.global_camera_optics)]
+    merged += [
+        (f"quadrotors.cameras[{i}]", lambda i=i: scenario.quad_camera(i))
+        for i in range(len(scenario.quadrotors.cameras))
+    ]
+    for key, build in merged:
+        try:
+            build()
+        except ValueError as exc:
+            raise InputError(f"{key}.{exc}") from None
 
 
 def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
@@ -203,6 +240,8 @@ def _with_waypoints_file(trajectory: dict, base: Path) -> dict:
 def scenario_keys() -> list[tuple[str, str, str, str]]:
     """Documentation rows (key, default, unit, description) of every scenario key."""
     rows = [row for row in describe(Scenario) if not row[0].startswith("trajectory")]
+    index = next(i for i, row in enumerate(rows) if row[0] == "quadrotors.cameras") + 1
+    rows[index:index] = describe(CameraOverride, "quadrotors.cameras[i]")
     for kind, cls in TRAJECTORY_KINDS.items():
         rows.extend((f"{key} ({kind})", *rest) for key, *rest in describe(cls, "trajectory"))
     rows.append(

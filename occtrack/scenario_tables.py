@@ -4,6 +4,7 @@ settings class each (units in the field docs; read and checked by :mod:`occtrack
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -64,11 +65,47 @@ class CameraSettings:
             raise ValueError(f"near: must be smaller than far ({self.far} m), got {self.near} m")
 
 
+_AS_CAMERA = "; unset: as [camera]"
+
+
 @dataclass(frozen=True)
-class GlobalCameraSettings:
-    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin)."""
+class CameraOverride:
+    """One camera's departures from ``[camera]`` (every key optional; unset keys as ``[camera]``)."""
+
+    half_angle_x: float | None = setting(
+        None, unit="rad", doc="half field-of-view angle spanning x" + _AS_CAMERA, min=0.0, max=1.5, exclusive_min=True
+    )
+    half_angle_y: float | None = setting(
+        None, unit="rad", doc="half field-of-view angle spanning y" + _AS_CAMERA, min=0.0, max=1.5, exclusive_min=True
+    )
+    near: float | None = setting(None, unit="m", doc="nearest visible depth" + _AS_CAMERA, min=0.0)
+    far: float | None = setting(None, unit="m", doc="farthest visible depth" + _AS_CAMERA, min=0.0, exclusive_min=True)
+    noise_std: float | None = setting(
+        None, unit="m", doc="measurement std at zero distance" + _AS_CAMERA, min=0.0, exclusive_min=True
+    )
+    noise_growth: float | None = setting(None, unit="1/m^2", doc="k of R" + _AS_CAMERA, min=0.0)
+
+    def applied_to(self, camera: CameraSettings) -> CameraSettings:
+        """``camera`` with the keys set here replaced (``ValueError`` naming the key if near >= far)."""
+        changes = {name: value for name, value in self.__dict__.items() if value is not None}
+        return dataclasses.replace(camera, **changes)
+
+
+@dataclass(frozen=True)
+class GlobalCameraSettings(CameraOverride):
+    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin); its optics and
+    noise are ``[camera]``'s unless set here."""
 
     position: Vec3 = setting((0.0, 0.0, 4.0), unit="m", doc="camera position in the world frame")
+    enabled: bool = setting(
+        True,
+        doc="false: there is no global camera (no measurements of absolute positions; the team only "
+        "measures itself and the target)",
+    )
+
+    def applied_to(self, camera: CameraSettings) -> CameraSettings:
+        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(CameraOverride)}
+        return dataclasses.replace(camera, **{k: v for k, v in changes.items() if v is not None})
 
 
 @dataclass(frozen=True)
@@ -106,6 +143,11 @@ class QuadrotorSettings:
     initial_std: float = setting(
         0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
     )
+    cameras: tuple[CameraOverride, ...] = setting(
+        (),
+        doc="per-quadrotor cameras, one table [[quadrotors.cameras]] per quadrotor (as many as count) with any "
+        "of [camera]'s keys; empty: every quadrotor has [camera]",
+    )
     min_altitude: float = setting(
         0.05,
         unit="m",
@@ -116,14 +158,17 @@ class QuadrotorSettings:
     max_altitude: float = setting(
         0.0,
         unit="m",
-        doc="ceiling, held like min_altitude, below the global camera; 0: the global camera's height minus "
-        "camera.near (3.95 m by default: the highest altitude the global camera still sees)",
+        doc="ceiling, held like min_altitude, below the global camera; 0: the global camera's height minus its "
+        "near depth (3.95 m by default: the highest altitude it still sees), or without a global camera the "
+        "largest far depth of the quadrotors' cameras",
         min=0.0,
     )
 
     def __post_init__(self) -> None:
         if self.initial_positions and len(self.initial_positions) != self.count:
             raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
+        if self.cameras and len(self.cameras) != self.count:
+            raise ValueError(f"cameras: has {len(self.cameras)} entries but count is {self.count}")
 
     def start_positions(self) -> tuple[Vec3, ...]:
         """The configured start positions, or those of the layout."""

@@ -33,7 +33,8 @@ def signed_distances(model: TeamModel, x: Any, occlusions: bool = True) -> list[
         camera = model.camera_position(x, measurement.camera)
         body = model.body_position(x, measurement.body)
         occluders = [model.body_position(x, k) for k in occluder_indices(model, measurement)] if occlusions else []
-        distances.append(signed_distance_to_view(camera, body, occluders, model.view, model.body_radius))
+        view = model.camera_model(measurement.camera).view
+        distances.append(signed_distance_to_view(camera, body, occluders, view, model.body_radius))
     return distances
 
 
@@ -76,7 +77,8 @@ def signed_distances_numeric(model: TeamModel, x: np.ndarray) -> np.ndarray:
     cameras, bodies, occluders = _measurement_table(model)
     camera, body = table[cameras].T, table[bodies].T
     blockers = [table[occluders[:, k]].T for k in range(occluders.shape[1])]
-    return np.asarray(signed_distance_to_view(camera, body, blockers, model.view, model.body_radius), float)
+    view = model.measurement_views
+    return np.asarray(signed_distance_to_view(camera, body, blockers, view, model.body_radius), float)
 
 
 def true_visibility(model: TeamModel, x_true: np.ndarray) -> np.ndarray:

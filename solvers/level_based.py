@@ -150,7 +150,7 @@ def _sensing_function(model: TeamModel, horizon: int, altitude_gain: float) -> c
         columns.append(
             ca.vertcat(
                 *[
-                    allowed[k] * ca.if_else(sd[k] < 0, 1.0, 0.0) / model.noise_variance(model.distance_sq(mean, meas))
+                    allowed[k] * ca.if_else(sd[k] < 0, 1.0, 0.0) / model.measurement_variance(mean, meas)
                     for k, meas in enumerate(model.measurements)
                 ]
             )

@@ -130,8 +130,7 @@ def target_margin(model: TeamModel, mean: np.ndarray, margin_time: float) -> flo
     if margin_time <= 0:
         return 0.0
     velocity = np.asarray(mean, float)[model.layout.target][2:4]
-    view = model.view
-    cap = MAX_MARGIN_SHARE * view.far * min(view.tan_half_x, view.tan_half_y)
+    cap = MAX_MARGIN_SHARE * max(view.far * min(view.tan_half_x, view.tan_half_y) for view in model.quad_views)
     return float(min(margin_time * np.linalg.norm(velocity), cap))
 
 

@@ -142,7 +142,7 @@ def active_set(
     lo, hi = reach_boxes(model, mean, cov, horizon, settings.sigmas)
     cameras, bodies = measurement_rows(model)
     n = model.layout.n_quads
-    sd_lo = frustum_distance_lower_bound(lo[cameras], hi[cameras], lo[bodies], hi[bodies], model.view)
+    sd_lo = frustum_distance_lower_bound(lo[cameras], hi[cameras], lo[bodies], hi[bodies], model.measurement_views)
     shifted = sd_lo + np.where(bodies == n, margin, 0.0)
     kept = np.flatnonzero(shifted <= settings.distance_threshold(slope))
     if not occlusions or n < 2:

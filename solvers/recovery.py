@@ -130,9 +130,9 @@ class TargetSearch:
         # Large teams share half the search altitude at most, so that nobody flies low.
         step = min(settings.altitude_step, 0.5 * settings.altitude / max(n - 1, 1))
         self.altitudes = settings.altitude - step * np.arange(n)
-        view = model.view
-        # Half-width of the smallest footprint of the line (the lowest quadrotor's), m.
-        self.half_width = max(float(self.altitudes.min()) * min(view.tan_half_x, view.tan_half_y), 1e-3)
+        # Half-width of the smallest footprint of the line (the lowest quadrotor's, the narrowest camera's), m.
+        tan = min(min(view.tan_half_x, view.tan_half_y) for view in model.quad_views)
+        self.half_width = max(float(self.altitudes.min()) * tan, 1e-3)
         self.line_length = 2.0 * self.half_width * n
         self.workspace = Workspace.from_bounds(settings.workspace)
         self.sighted_t = -math.inf

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from occtrack.geometry.view import availability, signed_distance_to_view
-from occtrack.models import TeamModel
+from occtrack.models import CameraModel, TeamModel
 from solvers import kernel_cache
 
 #: Height of the padding occluder (m): a measurement grouped with others that have more
@@ -87,8 +88,31 @@ def capacity(count: int) -> int:
     return -(-count // step) * step
 
 
+@dataclass(frozen=True)
+class KernelSpec:
+    """The constants of a weight kernel: the observing camera (view, noise) and the quadrotors'
+    body radius. Measurements by cameras with equal settings share kernels."""
+
+    camera: CameraModel
+    body_radius: float
+
+    @classmethod
+    def of(cls, source: KernelSpec | TeamModel) -> KernelSpec:
+        """``source`` itself, or a team's default camera (a team whose cameras are all alike)."""
+        return source if isinstance(source, KernelSpec) else cls(source.default_camera, source.body_radius)
+
+
+@functools.lru_cache(maxsize=16)
+def measurement_specs(model: TeamModel) -> tuple[tuple[KernelSpec, ...], np.ndarray]:
+    """The distinct :class:`KernelSpec` of a team's measurements, in order of first use, and the
+    index of each measurement's."""
+    specs = [KernelSpec(model.camera_model(m.camera), model.body_radius) for m in model.measurements]
+    distinct = tuple(dict.fromkeys(specs))
+    return distinct, np.array([distinct.index(s) for s in specs], dtype=int)
+
+
 @functools.lru_cache(maxsize=256)
-def weight_kernel(model: TeamModel, slots: int) -> ca.Function:
+def weight_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
     """SX ``(camera[3], body[3], occluders[3 x slots], slope, margin) -> (w, dw/dcamera,
     dw/dbody, dw/doccluders)`` with ``w = delta^2 / r``.
 
@@ -96,16 +120,17 @@ def weight_kernel(model: TeamModel, slots: int) -> ca.Function:
     0 for the others, as in :func:`occtrack.visibility.availabilities`). The gradient comes out
     of the same call (one reverse sweep sharing the forward one), so the cost's adjoint needs
     no second call: it is a product with the weights' adjoints in numpy."""
+    spec = KernelSpec.of(source)
     camera, body = ca.SX.sym("camera", 3), ca.SX.sym("body", 3)
     occluders = ca.SX.sym("occluders", 3, slots)
     slope, margin = ca.SX.sym("slope"), ca.SX.sym("margin")
     c = [camera[i] for i in range(3)]
     b = [body[i] for i in range(3)]
     o = [[occluders[i, k] for i in range(3)] for k in range(slots)]
-    sd = signed_distance_to_view(c, b, o, model.view, model.body_radius)
+    sd = signed_distance_to_view(c, b, o, spec.camera.view, spec.body_radius)
     delta = availability(sd + margin, slope)
     distance_sq = sum((bi - ci) * (bi - ci) for bi, ci in zip(b, c, strict=True))
-    weight = delta * delta / model.noise_variance(distance_sq)
+    weight = delta * delta / spec.camera.noise_variance(distance_sq)
     grads = (
         [ca.densify(ca.gradient(weight, v)) for v in (camera, body, occluders)]
         if slots
@@ -123,9 +148,10 @@ def weight_kernel(model: TeamModel, slots: int) -> ca.Function:
 class MappedKernel:
     """:func:`weight_kernel` mapped over ``size`` instances, on persistent buffers."""
 
-    def __init__(self, model: TeamModel, slots: int, size: int, compiled: bool = True) -> None:
+    def __init__(self, source: KernelSpec | TeamModel, slots: int, size: int, compiled: bool = True) -> None:
         self.slots, self.size = slots, size
-        kernel = compiled_kernel(model, slots) if compiled else weight_kernel(model, slots)
+        spec = KernelSpec.of(source)
+        kernel = compiled_kernel(spec, slots) if compiled else weight_kernel(spec, slots)
         mapped = kernel.map("weights", "serial", size, [3], [])
         self.camera, self.body = np.zeros(3 * size), np.zeros(3 * size)
         self.occluders, self.slope, self.margin = np.zeros(3 * slots * size), np.zeros(1), np.zeros(size)
@@ -168,20 +194,21 @@ class MappedKernel:
 
 
 @functools.lru_cache(maxsize=256)
-def compiled_kernel(model: TeamModel, slots: int) -> ca.Function:
+def compiled_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
     """:func:`weight_kernel` compiled to C (:mod:`solvers.kernel_cache`)."""
-    return kernel_cache.compiled(weight_kernel(model, slots))
+    return kernel_cache.compiled(weight_kernel(KernelSpec.of(source), slots))
 
 
 def prebuild_kernels(model: TeamModel, compiled: bool = True) -> None:
     """Build the kernels of every occluder count a team can have (up to ``n``), so that no plan
     pays for a build: interpreted, about 25 ms each; compiled, about a second each the first
     time on a machine and milliseconds from the disk cache afterwards."""
-    for slots in KERNEL_SLOTS:
-        if slots <= kernel_slots(model.layout.n_quads):
-            compiled_kernel(model, slots) if compiled else weight_kernel(model, slots)
+    for spec in measurement_specs(model)[0]:
+        for slots in KERNEL_SLOTS:
+            if slots <= kernel_slots(model.layout.n_quads):
+                compiled_kernel(spec, slots) if compiled else weight_kernel(spec, slots)
 
 
 @functools.lru_cache(maxsize=256)
-def mapped_kernel(model: TeamModel, slots: int, size: int, compiled: bool = True) -> MappedKernel:
-    return MappedKernel(model, slots, size, compiled)
+def mapped_kernel(spec: KernelSpec, slots: int, size: int, compiled: bool = True) -> MappedKernel:
+    return MappedKernel(spec, slots, size, compiled)

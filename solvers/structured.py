@@ -24,7 +24,14 @@ import numpy as np
 from solvers.covariance_adjoint import InformationPattern, covariance_backward, covariance_forward
 from solvers.problem import ProblemSpec
 from solvers.pruning import ActiveSet, measurement_rows
-from solvers.sensing_kernels import PAD_HEIGHT, MappedKernel, capacity, group_by_slots, mapped_kernel
+from solvers.sensing_kernels import (
+    PAD_HEIGHT,
+    MappedKernel,
+    capacity,
+    group_by_slots,
+    mapped_kernel,
+    measurement_specs,
+)
 
 
 @dataclass(frozen=True)
@@ -68,16 +75,25 @@ class StructuredProblem:
         offsets = (np.arange(h) * self.table_rows)[:, None]
         self.groups: list[_Group] = []
         counts = np.array([len(o) for o in active.occluders], dtype=int)
-        for slot, rows in group_by_slots(counts, h, compiled):
+        specs, spec_of = measurement_specs(model)
+        spec_of = spec_of[kept]
+        # Groups share a camera (one kernel each) and an occluder-slot count.
+        grouping = [
+            (specs[s], slot, members[rows])
+            for s in dict.fromkeys(spec_of.tolist())
+            for members in [np.flatnonzero(spec_of == s)]
+            for slot, rows in group_by_slots(counts[members], h, compiled)
+        ]
+        for spec, slot, rows in grouping:
             occ = np.full((len(rows), slot), n + 2, dtype=int)
             lengths = counts[rows]
             if lengths.any():  # fill each row's first len(occluders) slots, all at once
                 filled = np.arange(slot)[None, :] < lengths[:, None]
                 occ[filled] = np.concatenate([active.occluders[r] for r in rows])
             target = bodies[kept[rows]] == n
-            kernel = mapped_kernel(model, slot, capacity(h * len(rows)), compiled)
+            kernel = mapped_kernel(spec, slot, capacity(h * len(rows)), compiled)
             if any(g.kernel is kernel for g in self.groups):  # outputs are views: one kernel per group
-                kernel = MappedKernel(model, slot, capacity(h * len(rows)), compiled)
+                kernel = MappedKernel(spec, slot, capacity(h * len(rows)), compiled)
             self.groups.append(
                 _Group(
                     rows,

@@ -50,6 +50,8 @@ class ViewGeometry:
     near: float
     far: float
 
+    FIELDS = ("tan_half_x", "tan_half_y", "near", "far")
+
     @classmethod
     def from_camera(cls, camera: Any) -> ViewGeometry:
         """From a :class:`~occtrack.scenario.CameraSettings` (angles in rad, depths in m)."""

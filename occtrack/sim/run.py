@@ -160,7 +160,7 @@ def simulate(
         log.visible[k] = visible
         for index in np.flatnonzero(visible):
             measurement = model.measurements[index]
-            variance = model.noise_variance(model.distance_sq(truth, measurement))
+            variance = model.measurement_variance(truth, measurement)
             z = measurement.H @ truth + rng["measurement"].normal(0.0, np.sqrt(variance), 3)
             mean, cov = update(model, mean, cov, measurement, 1.0, z)
         mean, cov = bound_to_workspace(mean, cov, layout.target, workspace)
