@@ -22,6 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
+from occtrack.geometry.prisms import Prism, convex_pieces
 from occtrack.geometry.view import ViewGeometry
 
 #: ``Measurement.camera`` of the global camera.
@@ -149,6 +150,8 @@ class TeamModel:
     global_camera_model: CameraModel | None = None
     #: False: no global camera, and no measurements from it.
     has_global_camera: bool = True
+    #: Static occluders as convex prisms (:func:`occtrack.geometry.prisms.convex_pieces`).
+    prisms: tuple[Prism, ...] = ()
 
     @classmethod
     def from_scenario(cls, scenario) -> TeamModel:
@@ -169,6 +172,7 @@ class TeamModel:
             quad_cameras=tuple(CameraModel.from_camera(scenario.quad_camera(i)) for i in range(scenario.n_quads)),
             global_camera_model=CameraModel.from_camera(scenario.global_camera_optics),
             has_global_camera=scenario.has_global_camera,
+            prisms=tuple(piece for o in scenario.occluders for piece in convex_pieces(o.polygon, o.height)),
         )
 
     @cached_property

@@ -24,6 +24,7 @@ from occtrack.scenario_tables import (  # noqa: F401  (re-exported: a scenario's
     CameraOverride,
     CameraSettings,
     GlobalCameraSettings,
+    OccluderSettings,
     PlannerSettings,
     QuadrotorSettings,
     TargetSettings,
@@ -57,6 +58,11 @@ class Scenario:
     trajectory: Trajectory = dataclasses.field(default_factory=Figure8Trajectory)
     tracking: TrackingSettings = dataclasses.field(default_factory=TrackingSettings)
     planner: PlannerSettings = dataclasses.field(default_factory=PlannerSettings)
+    occluders: tuple[OccluderSettings, ...] = setting(
+        (),
+        doc="static occluders, one table [[occluders]] each (polygon, height, name); they hide what is behind "
+        "them from every camera, in the planner's signed distance and in the simulator's truth",
+    )
 
     @property
     def n_quads(self) -> int:
@@ -126,13 +132,16 @@ def check_scenario(scenario: Scenario) -> Scenario:
         raise InputError(f"quadrotors.max_altitude: {ceiling:g} m is not below the global camera ({camera_z:g} m)")
     if floor >= ceiling:
         raise InputError(f"quadrotors.min_altitude: {floor:g} m is not below the ceiling ({ceiling:g} m)")
-    for index, (_, _, z) in enumerate(scenario.quadrotors.start_positions()):
+    for index, (x, y, z) in enumerate(scenario.quadrotors.start_positions()):
         if z <= 0.0:
             raise InputError(f"quadrotors.initial_positions[{index}]: z = {z:g} m is not above the ground (z > 0)")
         if z >= camera_z:
             raise InputError(
                 f"quadrotors.initial_positions[{index}]: z = {z:g} m is not below the global camera ({camera_z:g} m)"
             )
+        for k, occluder in enumerate(scenario.occluders):
+            if z < occluder.height and _inside(occluder, x, y):
+                raise InputError(f"quadrotors.initial_positions[{index}]: inside occluders[{k}] (below its height)")
         if not floor <= z <= ceiling:
             raise InputError(
                 f"quadrotors.initial_positions[{index}]: z = {z:g} m is outside the altitude bounds "
@@ -144,6 +153,12 @@ def check_scenario(scenario: Scenario) -> Scenario:
             f"({scenario.camera.far} m); the ground would be out of view"
         )
     return scenario
+
+
+def _inside(occluder: OccluderSettings, x: float, y: float) -> bool:
+    from shapely.geometry import Point, Polygon
+
+    return Polygon(occluder.polygon).covers(Point(x, y))
 
 
 def _check_cameras(scenario: Scenario) -> None:
@@ -242,6 +257,7 @@ def scenario_keys() -> list[tuple[str, str, str, str]]:
     rows = [row for row in describe(Scenario) if not row[0].startswith("trajectory")]
     index = next(i for i, row in enumerate(rows) if row[0] == "quadrotors.cameras") + 1
     rows[index:index] = describe(CameraOverride, "quadrotors.cameras[i]")
+    rows += describe(OccluderSettings, "occluders[i]")
     for kind, cls in TRAJECTORY_KINDS.items():
         rows.extend((f"{key} ({kind})", *rest) for key, *rest in describe(cls, "trajectory"))
     rows.append(

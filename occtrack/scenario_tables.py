@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 
 from occtrack.config import setting
-from occtrack.trajectory_settings import Vec3, Vec4
+from occtrack.trajectory_settings import Vec2, Vec3, Vec4
 
 
 @dataclass(frozen=True)
@@ -270,6 +270,28 @@ class TrackingSettings:
             raise ValueError(f"workspace: expected x_min < x_max and y_min < y_max, got {list(self.workspace)}")
         if self.found_std >= self.lost_std:
             raise ValueError(f"found_std: must be below lost_std ({self.lost_std} m), got {self.found_std} m")
+
+
+@dataclass(frozen=True)
+class OccluderSettings:
+    """A static occluder (``[[occluders]]``): a simple ground polygon extruded to ``height``; it hides
+    from every camera what lies behind it (a body is hidden when the segment from the camera to
+    it passes through the prism)."""
+
+    polygon: tuple[Vec2, ...] = setting(unit="m", doc="vertices [x, y] of a simple polygon, at least 3, in order")
+    height: float = setting(unit="m", doc="height of the prism above the ground", min=0.0, exclusive_min=True)
+    name: str = setting("", doc="label in figures")
+
+    def __post_init__(self) -> None:
+        from shapely.geometry import Polygon
+
+        if len(self.polygon) < 3:
+            raise ValueError(f"polygon: needs at least 3 vertices, got {len(self.polygon)}")
+        shape = Polygon(self.polygon)
+        if not shape.is_valid or shape.area <= 1e-9:
+            raise ValueError(
+                "polygon: is not a simple polygon with an area (edges cross, or vertices repeat or line up)"
+            )
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 For each measurement of :attr:`TeamModel.measurements` the occluders are all quadrotors other
 than the observing one and the observed one; each blocks the cameras above it with the
-shadow of its body disc (see :mod:`occtrack.geometry.view`).
+shadow of its body disc (see :mod:`occtrack.geometry.view`); the scenario's static occluders
+(:attr:`TeamModel.prisms`) block every camera (:mod:`occtrack.geometry.prisms`).
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ def occluder_indices(model: TeamModel, measurement: Measurement) -> list[int]:
 def signed_distances(model: TeamModel, x: Any, occlusions: bool = True) -> list[Any]:
     """Signed distance (m) of every measurement's body to its camera's view, at joint state ``x``.
 
-    ``occlusions=False`` ignores the shadows: the field of view is the frustum alone (the
-    "3D opt. no occ." variant of paper Fig. 7).
+    ``occlusions=False`` ignores the shadows, of quadrotors and of static occluders: the field of
+    view is the frustum alone (the "3D opt. no occ." variant of paper Fig. 7).
     """
     distances = []
     for measurement in model.measurements:
@@ -34,7 +35,8 @@ def signed_distances(model: TeamModel, x: Any, occlusions: bool = True) -> list[
         body = model.body_position(x, measurement.body)
         occluders = [model.body_position(x, k) for k in occluder_indices(model, measurement)] if occlusions else []
         view = model.camera_model(measurement.camera).view
-        distances.append(signed_distance_to_view(camera, body, occluders, view, model.body_radius))
+        prisms = model.prisms if occlusions else ()
+        distances.append(signed_distance_to_view(camera, body, occluders, view, model.body_radius, prisms))
     return distances
 
 
@@ -63,7 +65,7 @@ def _measurement_table(model: TeamModel) -> tuple[np.ndarray, np.ndarray, np.nda
     return cameras, bodies, occluders
 
 
-def signed_distances_numeric(model: TeamModel, x: np.ndarray) -> np.ndarray:
+def signed_distances_numeric(model: TeamModel, x: np.ndarray, occlusions: bool = True) -> np.ndarray:
     """:func:`signed_distances` at a numeric state, vectorised over the measurements (numpy):
     the same expression, without the CasADi function, whose symbolic construction takes tens of
     seconds for 25 quadrotors (n^2 measurements with n occluders each)."""
@@ -76,14 +78,21 @@ def signed_distances_numeric(model: TeamModel, x: np.ndarray) -> np.ndarray:
     table[n + 2, 2] = 1.0e6
     cameras, bodies, occluders = _measurement_table(model)
     camera, body = table[cameras].T, table[bodies].T
-    blockers = [table[occluders[:, k]].T for k in range(occluders.shape[1])]
+    blockers = [table[occluders[:, k]].T for k in range(occluders.shape[1])] if occlusions else []
     view = model.measurement_views
-    return np.asarray(signed_distance_to_view(camera, body, blockers, view, model.body_radius), float)
+    sd = signed_distance_to_view(camera, body, blockers, view, model.body_radius, model.prisms if occlusions else ())
+    return np.asarray(sd, float)
 
 
 def true_visibility(model: TeamModel, x_true: np.ndarray) -> np.ndarray:
     """Boolean per measurement: the body is inside the frustum and in no shadow (exact test)."""
     return signed_distances_numeric(model, x_true) < 0.0
+
+
+def in_frustum(model: TeamModel, x_true: np.ndarray) -> np.ndarray:
+    """Boolean per measurement: the body is inside its camera's frustum, occluded or not; with
+    :func:`true_visibility`, ``in_frustum & ~visible`` is what an occluder hid."""
+    return signed_distances_numeric(model, x_true, occlusions=False) < 0.0
 
 
 def availabilities(

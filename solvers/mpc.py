@@ -104,7 +104,7 @@ class BeliefSpacePlanner:
         if self.pruning is Pruning.OFF:
             planning_problem(spec)  # build the full problem now, not during the first plan
         else:
-            prebuild_kernels(spec.model, options.compiled_kernels)
+            prebuild_kernels(spec.model, options.compiled_kernels, spec.occlusions)
         #: The active set of the last plan with pruning on (None otherwise).
         self.last_active: ActiveSet | None = None
         if self.backend is SolverBackend.BUILTIN:

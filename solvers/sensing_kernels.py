@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from occtrack.geometry.prisms import Prism
 from occtrack.geometry.view import availability, signed_distance_to_view
 from occtrack.models import CameraModel, TeamModel
 from solvers import kernel_cache
@@ -95,18 +96,23 @@ class KernelSpec:
 
     camera: CameraModel
     body_radius: float
+    #: The static occluders (constants of the kernel).
+    prisms: tuple[Prism, ...] = ()
 
     @classmethod
     def of(cls, source: KernelSpec | TeamModel) -> KernelSpec:
         """``source`` itself, or a team's default camera (a team whose cameras are all alike)."""
-        return source if isinstance(source, KernelSpec) else cls(source.default_camera, source.body_radius)
+        if isinstance(source, KernelSpec):
+            return source
+        return cls(source.default_camera, source.body_radius, source.prisms)
 
 
 @functools.lru_cache(maxsize=16)
-def measurement_specs(model: TeamModel) -> tuple[tuple[KernelSpec, ...], np.ndarray]:
+def measurement_specs(model: TeamModel, occlusions: bool = True) -> tuple[tuple[KernelSpec, ...], np.ndarray]:
     """The distinct :class:`KernelSpec` of a team's measurements, in order of first use, and the
-    index of each measurement's."""
-    specs = [KernelSpec(model.camera_model(m.camera), model.body_radius) for m in model.measurements]
+    index of each measurement's (``occlusions=False``: without the static occluders)."""
+    prisms = model.prisms if occlusions else ()
+    specs = [KernelSpec(model.camera_model(m.camera), model.body_radius, prisms) for m in model.measurements]
     distinct = tuple(dict.fromkeys(specs))
     return distinct, np.array([distinct.index(s) for s in specs], dtype=int)
 
@@ -127,7 +133,7 @@ def weight_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
     c = [camera[i] for i in range(3)]
     b = [body[i] for i in range(3)]
     o = [[occluders[i, k] for i in range(3)] for k in range(slots)]
-    sd = signed_distance_to_view(c, b, o, spec.camera.view, spec.body_radius)
+    sd = signed_distance_to_view(c, b, o, spec.camera.view, spec.body_radius, spec.prisms)
     delta = availability(sd + margin, slope)
     distance_sq = sum((bi - ci) * (bi - ci) for bi, ci in zip(b, c, strict=True))
     weight = delta * delta / spec.camera.noise_variance(distance_sq)
@@ -199,11 +205,11 @@ def compiled_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
     return kernel_cache.compiled(weight_kernel(KernelSpec.of(source), slots))
 
 
-def prebuild_kernels(model: TeamModel, compiled: bool = True) -> None:
+def prebuild_kernels(model: TeamModel, compiled: bool = True, occlusions: bool = True) -> None:
     """Build the kernels of every occluder count a team can have (up to ``n``), so that no plan
     pays for a build: interpreted, about 25 ms each; compiled, about a second each the first
     time on a machine and milliseconds from the disk cache afterwards."""
-    for spec in measurement_specs(model)[0]:
+    for spec in measurement_specs(model, occlusions)[0]:
         for slots in KERNEL_SLOTS:
             if slots <= kernel_slots(model.layout.n_quads):
                 compiled_kernel(spec, slots) if compiled else weight_kernel(spec, slots)

@@ -75,7 +75,7 @@ class StructuredProblem:
         offsets = (np.arange(h) * self.table_rows)[:, None]
         self.groups: list[_Group] = []
         counts = np.array([len(o) for o in active.occluders], dtype=int)
-        specs, spec_of = measurement_specs(model)
+        specs, spec_of = measurement_specs(model, spec.occlusions)
         spec_of = spec_of[kept]
         # Groups share a camera (one kernel each) and an occluder-slot count.
         grouping = [
@@ -84,16 +84,16 @@ class StructuredProblem:
             for members in [np.flatnonzero(spec_of == s)]
             for slot, rows in group_by_slots(counts[members], h, compiled)
         ]
-        for spec, slot, rows in grouping:
+        for kernel_spec, slot, rows in grouping:
             occ = np.full((len(rows), slot), n + 2, dtype=int)
             lengths = counts[rows]
             if lengths.any():  # fill each row's first len(occluders) slots, all at once
                 filled = np.arange(slot)[None, :] < lengths[:, None]
                 occ[filled] = np.concatenate([active.occluders[r] for r in rows])
             target = bodies[kept[rows]] == n
-            kernel = mapped_kernel(spec, slot, capacity(h * len(rows)), compiled)
+            kernel = mapped_kernel(kernel_spec, slot, capacity(h * len(rows)), compiled)
             if any(g.kernel is kernel for g in self.groups):  # outputs are views: one kernel per group
-                kernel = MappedKernel(spec, slot, capacity(h * len(rows)), compiled)
+                kernel = MappedKernel(kernel_spec, slot, capacity(h * len(rows)), compiled)
             self.groups.append(
                 _Group(
                     rows,

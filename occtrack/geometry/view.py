@@ -18,7 +18,9 @@ is, for a body *inside* the region, exactly minus its distance to the region's b
 distance to that piece). For a body *outside* the region it is positive and a lower bound
 of the distance to the region, equal to it when one piece is violated and its nearest
 point satisfies the others. The sign is exact everywhere, so ``sd < 0`` is the simulator's
-true visibility test. The depth limits enter as ``sd = max(sd_plane, near - D, D - far)``.
+true visibility test. The depth limits enter as ``sd = max(sd_plane, near - D, D - far)``. Static occluders
+(prisms, :mod:`occtrack.geometry.prisms`) cast convex polygonal shadows that enter
+``sd_plane`` the same way, with their exact distances.
 
 Every function works on floats, numpy arrays (broadcast elementwise) and CasADi
 expressions, so the planner differentiates exactly what the simulator evaluates.
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from occtrack.backend import ops_for
+from occtrack.geometry.prisms import Prism, prism_shadow_term
 
 #: Value of a shadow term for an occluder that does not lie between camera and body (m).
 INACTIVE = -1.0e3
@@ -96,12 +99,14 @@ def signed_distance_in_plane(
     occluders: Sequence[Sequence[Any]],
     view: ViewGeometry,
     occluder_radius: float,
+    prisms: Sequence[Prism] = (),
 ) -> Any:
     """Signed distance, in the body's horizontal plane, to the field of view minus the shadows (m).
 
     Negative inside (minus the distance to the boundary), positive outside; see the module
     doc for exactness. ``occluders`` are the positions of the bodies that may block the
-    view (not the camera's own quadrotor nor the observed body).
+    view (not the camera's own quadrotor nor the observed body); ``prisms`` are static
+    occluders (:mod:`occtrack.geometry.prisms`), whose shadows enter the same way.
     """
     cx, cy, cz = camera
     bx, by, bz = body
@@ -114,6 +119,9 @@ def signed_distance_in_plane(
         sx, sy, sr, active = shadow_disc(camera, occluder, bz, occluder_radius)
         into_shadow = sr - _norm2(px - sx, py - sy, ops)
         sd = ops.maximum(sd, ops.where(active, into_shadow, INACTIVE))
+    for prism in prisms:
+        into_shadow, active = prism_shadow_term(camera, body, prism)
+        sd = ops.maximum(sd, ops.where(active, into_shadow, INACTIVE))
     return sd
 
 
@@ -123,6 +131,7 @@ def signed_distance_to_view(
     occluders: Sequence[Sequence[Any]],
     view: ViewGeometry,
     occluder_radius: float,
+    prisms: Sequence[Prism] = (),
 ) -> Any:
     """Signed distance of a body to a camera's occlusion-clipped truncated pyramid (m).
 
@@ -131,7 +140,7 @@ def signed_distance_to_view(
     ops = ops_for(*camera, *body)
     depth = camera[2] - body[2]
     sd_depth = ops.maximum(view.near - depth, depth - view.far)
-    return ops.maximum(signed_distance_in_plane(camera, body, occluders, view, occluder_radius), sd_depth)
+    return ops.maximum(signed_distance_in_plane(camera, body, occluders, view, occluder_radius, prisms), sd_depth)
 
 
 def availability(signed_distance: Any, slope: float) -> Any:
