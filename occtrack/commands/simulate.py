@@ -39,7 +39,7 @@ def register(subparsers) -> None:
 
 
 #: Files a simulate run writes besides summary.json (removed by --overwrite).
-RUN_FILES = ("run_*.csv", "top_view_*.png", "error_and_covariance.png")
+RUN_FILES = ("run_*.csv", "top_view_*.png", "error_and_covariance.png", "altitude_*.png", "visibility_*.png")
 
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
@@ -54,7 +54,11 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="replace an earlier run in the output folder (its summary.json, run_*.csv and figures); "
         "without it such a folder is refused (default off)",
     )
-    parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
+    parser.add_argument(
+        "--plot",
+        action="store_true",
+        help="write figures (top view, error and covariance over time, altitudes, what each camera saw)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
         "--via-zenoh",
@@ -208,9 +212,13 @@ def simulate_runs(
     summary = {"scenario": scenario.name, "method": method, "runs": per_run, **summarize(per_run)}
     if plot:
         from occtrack.plots import plot_time_series, plot_top_view
+        from occtrack.plots_timeline import plot_altitude, plot_visibility_timeline
 
-        figures = [str(plot_top_view(logs[0], scenario, out / f"top_view_{logs[0].seed}.png"))]
+        first = logs[0]
+        figures = [str(plot_top_view(first, scenario, out / f"top_view_{first.seed}.png"))]
         figures.append(str(plot_time_series(logs, out / "error_and_covariance.png", f"{scenario.name} / {method}")))
+        figures.append(str(plot_altitude(first, scenario, out / f"altitude_{first.seed}.png")))
+        figures.append(str(plot_visibility_timeline(first, out / f"visibility_{first.seed}.png")))
         summary["figures"] = figures
     write_summary(out / "summary.json", summary)
     return summary

@@ -31,7 +31,7 @@ from occtrack.scenario import Scenario
 from occtrack.sim.planner import Plan
 from occtrack.sim.trajectories import target_states
 from occtrack.tracking import Workspace, bound_to_workspace
-from occtrack.visibility import true_visibility
+from occtrack.visibility import in_frustum, true_visibility
 
 
 @dataclass
@@ -55,6 +55,7 @@ class RunLog:
     lost_std: float = 0.15  # m, the scenario's loss criterion (occtrack.tracking)
     found_std: float = 0.1  # m
     quads_cov: np.ndarray | None = None  # (K+1, n, 3, 3), each quadrotor's position covariance block, m^2
+    in_view: np.ndarray | None = None  # (K, n_measurements) bool, at k+1: in the camera's frustum, occluded or not
 
     @property
     def steps(self) -> int:
@@ -126,6 +127,7 @@ def simulate(
         controls=np.zeros((steps, n, 3)),
         solve_ms=np.zeros(steps),
         visible=np.zeros((steps, len(model.measurements)), dtype=bool),
+        in_view=np.zeros((steps, len(model.measurements)), dtype=bool),
         iterations=np.zeros(steps, dtype=int),
         measurement_labels=tuple(m.label for m in model.measurements),
         lost_std=scenario.tracking.lost_std,
@@ -158,6 +160,7 @@ def simulate(
         mean, cov = predict(model, mean, cov, u)
         visible = true_visibility(model, truth)
         log.visible[k] = visible
+        log.in_view[k] = in_frustum(model, truth)
         for index in np.flatnonzero(visible):
             measurement = model.measurements[index]
             variance = model.measurement_variance(truth, measurement)
