@@ -2,6 +2,7 @@
 camera may be absent. Checked against closed-form footprints and noise."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -137,3 +138,23 @@ def test_a_scenario_file_with_camera_tables(tmp_path):
     scenario = load_scenario(path)
     assert scenario.quad_camera(0).half_angle_x == 0.5 and scenario.quad_camera(0).noise_std == 0.02
     assert scenario.quad_camera(1).noise_std == 0.04 and not scenario.has_global_camera
+
+
+def test_recordings_draw_each_camera_with_its_own_view():
+    pytest.importorskip("foxglove")
+    from occtrack.recording.team import TeamRecorder
+
+    recorder = TeamRecorder(scenario_from_mapping(MIXED), sink=None)
+    assert recorder.views[0].tan_half_x == pytest.approx(math.tan(0.5))
+    assert recorder.views[2].tan_half_x == pytest.approx(math.tan(0.35))
+    assert recorder.views[GLOBAL_CAMERA].far == 8.0
+
+    def cameras(recorder):
+        quads = np.zeros((3, 3)) + [0, 0, 2]
+        entities = recorder._entities(0, quads, quads, None, np.zeros(3), np.eye(2), None)
+        ids = [re.search(r'\bid="([^"]+)"', repr(e)).group(1) for e in entities]  # the SDK's objects have no getters
+        return sorted(i for i in ids if i.startswith("camera/"))
+
+    assert cameras(recorder) == ["camera/global", "camera/quad0", "camera/quad1", "camera/quad2"]
+    hidden = TeamRecorder(scenario_from_mapping({"global_camera": {"enabled": False}}), sink=None)
+    assert cameras(hidden) == ["camera/quad0", "camera/quad1", "camera/quad2"]

@@ -46,6 +46,10 @@ class TeamRecorder:
         self.sink = sink
         self.origin_ns = int(origin_ns)
         self.view = ViewGeometry.from_camera(scenario.camera)
+        # Each camera's own field of view ([[quadrotors.cameras]], [global_camera]).
+        self.views = {GLOBAL_CAMERA: ViewGeometry.from_camera(scenario.global_camera_optics)}
+        self.views |= {i: ViewGeometry.from_camera(scenario.quad_camera(i)) for i in range(scenario.n_quads)}
+        self.has_global_camera = scenario.has_global_camera
         self.global_camera = np.asarray(scenario.global_camera.position, dtype=float)
         self.radius = float(scenario.quadrotors.body_radius)
         self.dt = float(scenario.dt)
@@ -65,7 +69,8 @@ class TeamRecorder:
             "estimate": fx.color(_ESTIMATE),
             "ellipse": fx.color(_ESTIMATE, 0.4),
         }
-        self.frustum = fx.points(scene.frustum_template(self.view))  # scene.frustum_edges about each camera
+        # scene.frustum_edges about each camera
+        self.frustums = {index: fx.points(scene.frustum_template(view)) for index, view in self.views.items()}
         self.names = {
             "camera": {GLOBAL_CAMERA: "camera/global"} | {i: f"camera/quad{i}" for i in range(n)},
             "quad": [f"quad{i}" for i in range(n)],
@@ -104,9 +109,11 @@ class TeamRecorder:
         cameras = [(GLOBAL_CAMERA, self.global_camera)] + list(enumerate(quads))
         shadows = scene.team_ground_shadows(np.vstack([self.global_camera, quads]), quads, self.radius)
         for (index, position), cast in zip(cameras, shadows, strict=True):
+            if index == GLOBAL_CAMERA and not self.has_global_camera:
+                continue
             rgba = c["camera"][index]
-            lines = [fx.line_list(self.frustum, rgba, 0.008, origin=position)]
-            ground = scene.footprint(position, self.view)
+            lines = [fx.line_list(self.frustums[index], rgba, 0.008, origin=position)]
+            ground = scene.footprint(position, self.views[index])
             if ground is not None:
                 lines.append(fx.line_strip(ground, rgba, 0.015, loop=True))
             discs = [fx.disc((x, y, scene.GROUND_Z), r, c["shadow"]) for x, y, r in cast]
