@@ -79,7 +79,7 @@ def innovation_nis(
     """``nu^T S^-1 nu`` over the planar components (x, y) of observation ``z``, with
     ``S = H Sigma H^T + R`` (Eqs. 5a-5b, delta = 1)."""
     H = measurement.H[:2]
-    variance = model.noise_variance(model.distance_sq(mean, measurement))
+    variance = model.measurement_variance(mean, measurement)
     S = H @ cov @ H.T + variance * np.eye(2)
     nu = z[:2] - H @ mean
     return float(nu @ np.linalg.solve(S, nu))

@@ -16,11 +16,13 @@ Measurements (Sec. III-B.4), all linear ``z = H x + r``:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from occtrack.geometry.prisms import Prism, convex_pieces
 from occtrack.geometry.view import ViewGeometry
 
 #: ``Measurement.camera`` of the global camera.
@@ -91,18 +93,38 @@ def measurement_matrix(layout: StateLayout, camera: int, body: int) -> np.ndarra
     return H
 
 
-def all_measurements(layout: StateLayout, include_global_target: bool = True) -> tuple[Measurement, ...]:
+def all_measurements(
+    layout: StateLayout, include_global_target: bool = True, global_camera: bool = True
+) -> tuple[Measurement, ...]:
     """Every camera-body pair, in the fusion order used everywhere: the global camera to each
     quadrotor, each quadrotor to each other quadrotor, each quadrotor to the target, and the
     global camera to the target (out of its 3 m range in the paper's set-up, but kept so that
-    other set-ups work)."""
+    other set-ups work). ``global_camera=False``: a team without one."""
     n = layout.n_quads
-    pairs = [(GLOBAL_CAMERA, j) for j in range(n)]
+    pairs = [(GLOBAL_CAMERA, j) for j in range(n)] if global_camera else []
     pairs += [(i, j) for i in range(n) for j in range(n) if i != j]
     pairs += [(i, TARGET) for i in range(n)]
-    if include_global_target:
+    if include_global_target and global_camera:
         pairs.append((GLOBAL_CAMERA, TARGET))
     return tuple(Measurement(c, b, measurement_matrix(layout, c, b)) for c, b in pairs)
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """One camera's field of view and noise ``R = sigma^2 (1 + k^2 d^4) I`` (Sec. IV; SI units)."""
+
+    view: ViewGeometry
+    noise_std: float
+    noise_growth: float
+
+    @classmethod
+    def from_camera(cls, camera) -> CameraModel:
+        """From a :class:`~occtrack.scenario.CameraSettings`."""
+        return cls(ViewGeometry.from_camera(camera), camera.noise_std, camera.noise_growth)
+
+    def noise_variance(self, distance_sq):
+        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``."""
+        return self.noise_std**2 * (1.0 + self.noise_growth**2 * distance_sq * distance_sq)
 
 
 @dataclass(frozen=True)
@@ -119,9 +141,21 @@ class TeamModel:
     max_speed: float
     view: ViewGeometry
     body_radius: float
+    #: Ground clearance and ceiling of the quadrotors (m), :attr:`Scenario.altitude_bounds`.
+    min_altitude: float = 0.0
+    max_altitude: float = math.inf
+    #: Each quadrotor's camera; empty: every one is ``view``, ``noise_std``, ``noise_growth``.
+    quad_cameras: tuple[CameraModel, ...] = ()
+    #: The global camera's; ``None``: as the quadrotors' default above.
+    global_camera_model: CameraModel | None = None
+    #: False: no global camera, and no measurements from it.
+    has_global_camera: bool = True
+    #: Static occluders as convex prisms (:func:`occtrack.geometry.prisms.convex_pieces`).
+    prisms: tuple[Prism, ...] = ()
 
     @classmethod
     def from_scenario(cls, scenario) -> TeamModel:
+        floor, ceiling = scenario.altitude_bounds
         return cls(
             layout=StateLayout(scenario.n_quads),
             dt=scenario.dt,
@@ -133,11 +167,39 @@ class TeamModel:
             max_speed=scenario.quadrotors.max_speed,
             view=ViewGeometry.from_camera(scenario.camera),
             body_radius=scenario.quadrotors.body_radius,
+            min_altitude=floor,
+            max_altitude=ceiling,
+            quad_cameras=tuple(CameraModel.from_camera(scenario.quad_camera(i)) for i in range(scenario.n_quads)),
+            global_camera_model=CameraModel.from_camera(scenario.global_camera_optics),
+            has_global_camera=scenario.has_global_camera,
+            prisms=tuple(piece for o in scenario.occluders for piece in convex_pieces(o.polygon, o.height)),
         )
 
     @cached_property
+    def default_camera(self) -> CameraModel:
+        return CameraModel(self.view, self.noise_std, self.noise_growth)
+
+    def camera_model(self, camera: int) -> CameraModel:
+        """The camera of quadrotor ``camera`` or of :data:`GLOBAL_CAMERA`."""
+        if camera == GLOBAL_CAMERA:
+            return self.global_camera_model or self.default_camera
+        return self.quad_cameras[camera] if self.quad_cameras else self.default_camera
+
+    @cached_property
+    def quad_views(self) -> tuple[ViewGeometry, ...]:
+        """Field of view of every quadrotor's camera."""
+        return tuple(self.camera_model(i).view for i in range(self.layout.n_quads))
+
+    @cached_property
+    def measurement_views(self) -> ViewGeometry:
+        """The view of every measurement's camera as one :class:`ViewGeometry` of arrays
+        ``(n_measurements,)``, for the vectorised signed distances and bounds."""
+        views = [self.camera_model(m.camera).view for m in self.measurements]
+        return ViewGeometry(*(np.array([getattr(v, f) for v in views], float) for f in ViewGeometry.FIELDS))
+
+    @cached_property
     def measurements(self) -> tuple[Measurement, ...]:
-        return all_measurements(self.layout)
+        return all_measurements(self.layout, global_camera=self.has_global_camera)
 
     @cached_property
     def information_patterns(self) -> np.ndarray:
@@ -175,9 +237,14 @@ class TeamModel:
             Q[v, v] = var * dt**2
         return Q
 
-    def noise_variance(self, distance_sq):
-        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``."""
-        return self.noise_std**2 * (1.0 + self.noise_growth**2 * distance_sq * distance_sq)
+    def noise_variance(self, distance_sq, camera: int | None = None):
+        """Per-axis variance ``sigma^2 (1 + k^2 d^4)`` of a measurement at squared distance ``d^2``
+        by ``camera`` (a quadrotor index or :data:`GLOBAL_CAMERA`; ``None``: the default camera)."""
+        return (self.default_camera if camera is None else self.camera_model(camera)).noise_variance(distance_sq)
+
+    def measurement_variance(self, x, measurement: Measurement):
+        """:meth:`noise_variance` of ``measurement`` at joint state ``x``, by its own camera."""
+        return self.noise_variance(self.distance_sq(x, measurement), measurement.camera)
 
     def camera_position(self, x, camera: int):
         """Camera position (3 items) given the joint state ``x`` (numeric or symbolic)."""
@@ -198,6 +265,17 @@ class TeamModel:
         camera = self.camera_position(x, measurement.camera)
         body = self.body_position(x, measurement.body)
         return sum((b - c) * (b - c) for b, c in zip(body, camera, strict=True))
+
+    def hold_altitude(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Controls ``u`` ``(n, 3)`` with their vertical part limited so that the altitudes ``z``
+        ``(n,)`` move no farther than the altitude bounds in one step (and back towards them
+        from outside), within ``|u| <= max_speed``: the quadrotors' altitude hold."""
+        u = np.array(u, dtype=float).reshape(-1, 3)
+        z = np.asarray(z, dtype=float).ravel()
+        low = np.clip((self.min_altitude - z) / self.dt, -self.max_speed, self.max_speed)
+        high = np.clip((self.max_altitude - z) / self.dt, -self.max_speed, self.max_speed)
+        u[:, 2] = np.clip(u[:, 2], low, np.maximum(high, low))
+        return u
 
     def clip_controls(self, u: np.ndarray) -> np.ndarray:
         """Controls inside the box ``|u| <= max_speed`` (paper Sec. IV), NaN replaced by 0."""

@@ -4,11 +4,12 @@ settings class each (units in the field docs; read and checked by :mod:`occtrack
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 from occtrack.config import setting
-from occtrack.trajectory_settings import Vec3, Vec4
+from occtrack.trajectory_settings import Vec2, Vec3, Vec4
 
 
 @dataclass(frozen=True)
@@ -64,11 +65,47 @@ class CameraSettings:
             raise ValueError(f"near: must be smaller than far ({self.far} m), got {self.near} m")
 
 
+_AS_CAMERA = "; unset: as [camera]"
+
+
 @dataclass(frozen=True)
-class GlobalCameraSettings:
-    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin)."""
+class CameraOverride:
+    """One camera's departures from ``[camera]`` (every key optional; unset keys as ``[camera]``)."""
+
+    half_angle_x: float | None = setting(
+        None, unit="rad", doc="half field-of-view angle spanning x" + _AS_CAMERA, min=0.0, max=1.5, exclusive_min=True
+    )
+    half_angle_y: float | None = setting(
+        None, unit="rad", doc="half field-of-view angle spanning y" + _AS_CAMERA, min=0.0, max=1.5, exclusive_min=True
+    )
+    near: float | None = setting(None, unit="m", doc="nearest visible depth" + _AS_CAMERA, min=0.0)
+    far: float | None = setting(None, unit="m", doc="farthest visible depth" + _AS_CAMERA, min=0.0, exclusive_min=True)
+    noise_std: float | None = setting(
+        None, unit="m", doc="measurement std at zero distance" + _AS_CAMERA, min=0.0, exclusive_min=True
+    )
+    noise_growth: float | None = setting(None, unit="1/m^2", doc="k of R" + _AS_CAMERA, min=0.0)
+
+    def applied_to(self, camera: CameraSettings) -> CameraSettings:
+        """``camera`` with the keys set here replaced (``ValueError`` naming the key if near >= far)."""
+        changes = {name: value for name, value in self.__dict__.items() if value is not None}
+        return dataclasses.replace(camera, **changes)
+
+
+@dataclass(frozen=True)
+class GlobalCameraSettings(CameraOverride):
+    """The fixed global down-looking camera (paper Sec. IV: 4 m above the origin); its optics and
+    noise are ``[camera]``'s unless set here."""
 
     position: Vec3 = setting((0.0, 0.0, 4.0), unit="m", doc="camera position in the world frame")
+    enabled: bool = setting(
+        True,
+        doc="false: there is no global camera (no measurements of absolute positions; the team only "
+        "measures itself and the target)",
+    )
+
+    def applied_to(self, camera: CameraSettings) -> CameraSettings:
+        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(CameraOverride)}
+        return dataclasses.replace(camera, **{k: v for k, v in changes.items() if v is not None})
 
 
 @dataclass(frozen=True)
@@ -106,10 +143,32 @@ class QuadrotorSettings:
     initial_std: float = setting(
         0.02, unit="m", doc="standard deviation of the initial position estimate, per axis", min=0.0, exclusive_min=True
     )
+    cameras: tuple[CameraOverride, ...] = setting(
+        (),
+        doc="per-quadrotor cameras, one table [[quadrotors.cameras]] per quadrotor (as many as count) with any "
+        "of [camera]'s keys; empty: every quadrotor has [camera]",
+    )
+    min_altitude: float = setting(
+        0.05,
+        unit="m",
+        doc="ground clearance: the optimising planners are penalised below it (planner.altitude_weight) and the "
+        "simulator holds every quadrotor at or above it (default: the cameras' near depth)",
+        min=0.0,
+    )
+    max_altitude: float = setting(
+        0.0,
+        unit="m",
+        doc="ceiling, held like min_altitude, below the global camera; 0: the global camera's height minus its "
+        "near depth (3.95 m by default: the highest altitude it still sees), or without a global camera the "
+        "largest far depth of the quadrotors' cameras",
+        min=0.0,
+    )
 
     def __post_init__(self) -> None:
         if self.initial_positions and len(self.initial_positions) != self.count:
             raise ValueError(f"initial_positions: has {len(self.initial_positions)} entries but count is {self.count}")
+        if self.cameras and len(self.cameras) != self.count:
+            raise ValueError(f"cameras: has {len(self.cameras)} entries but count is {self.count}")
 
     def start_positions(self) -> tuple[Vec3, ...]:
         """The configured start positions, or those of the layout."""
@@ -219,6 +278,28 @@ class TrackingSettings:
 
 
 @dataclass(frozen=True)
+class OccluderSettings:
+    """A static occluder (``[[occluders]]``): a simple ground polygon extruded to ``height``; it hides
+    from every camera what lies behind it (a body is hidden when the segment from the camera to
+    it passes through the prism)."""
+
+    polygon: tuple[Vec2, ...] = setting(unit="m", doc="vertices [x, y] of a simple polygon, at least 3, in order")
+    height: float = setting(unit="m", doc="height of the prism above the ground", min=0.0, exclusive_min=True)
+    name: str = setting("", doc="label in figures")
+
+    def __post_init__(self) -> None:
+        from shapely.geometry import Polygon
+
+        if len(self.polygon) < 3:
+            raise ValueError(f"polygon: needs at least 3 vertices, got {len(self.polygon)}")
+        shape = Polygon(self.polygon)
+        if not shape.is_valid or shape.area <= 1e-9:
+            raise ValueError(
+                "polygon: is not a simple polygon with an area (edges cross, or vertices repeat or line up)"
+            )
+
+
+@dataclass(frozen=True)
 class PlannerSettings:
     """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
 
@@ -238,6 +319,13 @@ class PlannerSettings:
         doc="slope a of delta = sigmoid(-a * signed distance) (paper Eq. 7)",
         min=0.0,
         exclusive_min=True,
+    )
+    altitude_weight: float = setting(
+        1.0e6,
+        unit="1/m^2",
+        doc="weight of the altitude penalty added to Eq. 6: sum over the horizon of max(z_min - z, 0)^2 + "
+        "max(z - z_max, 0)^2, z_min and z_max the quadrotors' min_altitude and max_altitude",
+        min=0.0,
     )
     deadline_ms: float = setting(0.0, unit="ms", doc="time budget of one plan, 0 for none", min=0.0)
     visibility_margin_time: float = setting(

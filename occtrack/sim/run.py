@@ -1,7 +1,9 @@
 """Closed-loop simulation: truth, true sensors with occlusions, the joint EKF and a planner (paper Sec. IV).
 
 One step ``k -> k + 1``: the planner sees the belief at ``t_k`` and returns controls; the
-first control is clipped to the bounds and applied to the true quadrotors with motion noise;
+first control is clipped to the bounds and to the altitude hold (:meth:`TeamModel.hold_altitude`,
+on the estimated altitudes) and applied to the true quadrotors with motion noise, the true
+altitudes then clipped to the ground clearance and ceiling;
 the target moves along its scenario trajectory; the EKF predicts with the same control;
 every camera-body pair that is truly visible (inside the frustum and in no shadow, at the
 true positions) yields a measurement with noise ``R(d_true)``; the EKF fuses them one by one
@@ -30,7 +32,7 @@ from occtrack.scenario import Scenario
 from occtrack.sim.planner import Plan
 from occtrack.sim.trajectories import target_states
 from occtrack.tracking import Workspace, bound_to_workspace
-from occtrack.visibility import true_visibility
+from occtrack.visibility import in_frustum, true_visibility
 
 
 @dataclass
@@ -55,6 +57,7 @@ class RunLog:
     found_std: float = 0.1  # m
     quads_cov: np.ndarray | None = None  # (K+1, n, 3, 3), each quadrotor's position covariance block, m^2
     accel_scale: np.ndarray | None = None  # (K+1,), factor on the target's acceleration variance (occtrack.maneuver)
+    in_view: np.ndarray | None = None  # (K, n_measurements) bool, at k+1: in the camera's frustum, occluded or not
 
     @property
     def steps(self) -> int:
@@ -126,6 +129,7 @@ def simulate(
         controls=np.zeros((steps, n, 3)),
         solve_ms=np.zeros(steps),
         visible=np.zeros((steps, len(model.measurements)), dtype=bool),
+        in_view=np.zeros((steps, len(model.measurements)), dtype=bool),
         iterations=np.zeros(steps, dtype=int),
         measurement_labels=tuple(m.label for m in model.measurements),
         lost_std=scenario.tracking.lost_std,
@@ -141,7 +145,8 @@ def simulate(
         started = time.perf_counter()
         plan = planner.plan(mean, cov, t)
         log.solve_ms[k] = (time.perf_counter() - started) * 1e3
-        u = model.clip_controls(plan.first).reshape(-1)
+        # The altitude hold acts on the estimate, as a quadrotor's own controller would.
+        u = model.hold_altitude(mean[layout.quads][2::3], model.clip_controls(plan.first)).reshape(-1)
         log.controls[k] = u.reshape(n, 3)
         log.statuses.append(plan.stats.status)
         log.iterations[k] = plan.stats.iterations
@@ -149,13 +154,20 @@ def simulate(
             observer(log, k, plan)
 
         truth[layout.quads] += u * model.dt + rng["motion"].normal(0.0, motion_std, 3 * n)
+        # Safety clip: motion noise or an estimate off by more than the hold's reach never takes
+        # a quadrotor below the ground clearance or above the ceiling.
+        altitudes = truth[layout.quads][2::3]
+        truth[layout.quads.start + 2 : layout.quads.stop : 3] = np.clip(
+            altitudes, model.min_altitude, model.max_altitude
+        )
         truth[layout.target] = target[k + 1]
         mean, cov = predict_adapted(model, mean, cov, u, adaptation)
         visible = true_visibility(model, truth)
         log.visible[k] = visible
+        log.in_view[k] = in_frustum(model, truth)
         for index in np.flatnonzero(visible):
             measurement = model.measurements[index]
-            variance = model.noise_variance(model.distance_sq(truth, measurement))
+            variance = model.measurement_variance(truth, measurement)
             z = measurement.H @ truth + rng["measurement"].normal(0.0, np.sqrt(variance), 3)
             mean, cov = update_adapted(model, mean, cov, measurement, z, adaptation)
         mean, cov = bound_to_workspace(mean, cov, layout.target, workspace)
