@@ -34,11 +34,15 @@ def previous_outputs(folder: Path, patterns: tuple[str, ...]) -> list[Path]:
 
 
 def prepare_output_folder(
-    folder: Path, option: str = "--out", overwrite: bool = False, patterns: tuple[str, ...] = ()
+    folder: Path,
+    option: str = "--out",
+    overwrite: bool = False,
+    patterns: tuple[str, ...] = (),
+    what: str = "an earlier run",
 ) -> Path:
     """Create ``folder`` for a new run; an :class:`InputError` naming ``option`` when it is a
-    file, cannot be created or written, or holds an earlier run (unless ``overwrite``, which
-    first removes that run's files)."""
+    file, cannot be created or written, or holds ``what`` (an earlier run, a dataset: the files
+    :func:`previous_outputs` finds) unless ``overwrite``, which first removes those files."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{option}: {folder} is a file, not a folder")
@@ -49,8 +53,8 @@ def prepare_output_folder(
     old = previous_outputs(folder, patterns)
     if old and not overwrite:
         raise InputError(
-            f"{option}: {folder} holds an earlier run ({len(old)} files, e.g. {old[0].name}); "
-            "choose another folder or pass --overwrite to replace that run"
+            f"{option}: {folder} holds {what} ({len(old)} files, e.g. {old[0].name}); "
+            "choose another folder or pass --overwrite to replace it"
         )
     probe = folder / ".occtrack-write-test"
     try:

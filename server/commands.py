@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from occtrack.commands.planner_help import method_help
 from server import view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
@@ -127,7 +128,12 @@ def _register_estimator(services) -> None:
         help="team, priors and noise (docs/pfuclt.md; default: meta.json beside --map)",
     )
     est.add_argument("--particles", type=int, default=250, help="M (default 250)")
-    est.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
+    est.add_argument(
+        "--method",
+        default="pfuclt",
+        choices=("pfuclt", "naive"),
+        help="estimator: pfuclt (Algorithm 1) or naive (joint PF without rearrangement) (default pfuclt)",
+    )
     est.add_argument("--seed", type=int, default=0)
     est.add_argument(
         "--latency",
@@ -198,7 +204,7 @@ def _register_bench(subparsers) -> None:
     b.add_argument(
         "--method",
         default="chain",
-        help="planner (default chain: planning time is negligible, so the figures show the transport)",
+        help=method_help("chain: planning time is negligible, so the figures show the transport"),
     )
     b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
     b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")

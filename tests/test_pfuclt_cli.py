@@ -194,3 +194,65 @@ def test_estimate_without_truth(dataset, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert "iteration_ms_median" in summary
     assert "robot_error_median_m" not in summary and "target_error_median_m" not in summary
+
+
+def test_estimate_plot_writes_its_figures_and_lists_them(dataset, tmp_path):
+    out = tmp_path / "plotted"
+    assert main(["estimate", str(dataset), "--particles", "40", "--out", str(out), "--quiet", "--plot"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["figures"] == ["paths.png", "errors.png"]
+    for name in summary["figures"]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / name).stat().st_size > 20_000
+    # a later run without --plot replaces the whole earlier run, figures included
+    assert main(["estimate", str(dataset), "--particles", "40", "--out", str(out), "--quiet", "--overwrite"]) == 0
+    assert not (out / "paths.png").exists() and json.loads((out / "summary.json").read_text())["figures"] == []
+
+
+def test_snapshots_hold_the_clouds_the_estimates_are_the_means_of(dataset):
+    from occtrack.pfuclt.dataset import read_dataset
+    from occtrack.pfuclt.estimate_report import Snapshots
+    from occtrack.pfuclt.runner import run_method, step_times
+
+    ds = read_dataset(dataset)
+    iterations = len(step_times(ds))
+    snaps = Snapshots(iterations, count=4)
+    res = run_method(ds, "pfuclt", 0, particles=30, on_step=snaps)
+    wanted = np.linspace(0, iterations - 1, 4).round().astype(int)
+    assert [t for t, _, _ in snaps.clouds] == [res.t[i] for i in wanted]
+    for (_, robots, objects), i in zip(snaps.clouds, wanted, strict=True):
+        assert robots.shape == (30, 3, 3) and objects.shape == (30, 3)
+        np.testing.assert_allclose(robots[..., :2].mean(axis=0), res.robots[i, :, :2], atol=1e-9)
+
+
+def test_mmgo_progress_bar_ends_full_when_it_converges_early(dataset, tmp_path, capsys):
+    out = tmp_path / "mmgo"
+    assert main(["estimate", str(dataset), "--method", "mmgo", "--mmgo-iterations", "50", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    info = json.loads((out / "summary.json").read_text())["mmgo"]
+    n = info["lm_iterations"]
+    assert n < 50 and info["lm_stop"] == "converged"
+    final = err.replace("\r", "\n").strip().splitlines()[-1]
+    assert f"{n}/{n}" in final and "100%" in final and "converged" in final, final
+
+
+@pytest.mark.parametrize(
+    "command, fragment",
+    [
+        (("simulate",), "planner: chain, hover, lattice, level-based, no-occlusion, ours, random (default"),
+        (("demo",), "planner: chain, hover"),
+        (("bench", "recording"), "planner: chain, hover"),
+        (("estimate",), "pfuclt (Algorithm 1; the default), naive"),
+        (("bench", "pfuclt"), "pfuclt, naive, independent or ekf"),
+        (("serve", "estimator"), "pfuclt (Algorithm 1) or naive"),
+    ],
+)
+def test_every_method_option_lists_the_methods(command, fragment):
+    import argparse
+
+    from occtrack import cli
+
+    node = cli.build_parser()
+    for name in command:
+        node = next(a for a in node._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
+    text = " ".join(node.format_help().split()).replace("no- occlusion", "no-occlusion")
+    assert fragment in text, text

@@ -165,9 +165,13 @@ def test_empty_line_inside(folder):
     _expect(folder, "landmarks.csv", 3, 1, "empty line")
 
 
-def test_missing_required_file(folder):
-    (folder / "odometry.csv").unlink()
-    _expect(folder, "odometry.csv", 1, 1, "required file is missing")
+@pytest.mark.parametrize("name", ["meta.json", "landmarks.csv", "odometry.csv", "landmark_obs.csv"])
+def test_a_missing_required_file_is_named_without_a_line(folder, name):
+    (folder / name).unlink()
+    with pytest.raises(InputError) as info:
+        read_dataset(folder)
+    msg = str(info.value)
+    assert msg.endswith(f"{name}: required file is missing") and "line" not in msg, msg
 
 
 def test_invalid_json_names_line_and_column(folder):
@@ -197,7 +201,8 @@ def test_meta_missing_key(folder):
     meta = json.loads((folder / "meta.json").read_text())
     del meta["target_accel_std"]
     (folder / "meta.json").write_text(json.dumps(meta))
-    _expect(folder, "meta.json", 1, 1, "(key 'target_accel_std'): required key is missing")
+    with pytest.raises(InputError, match=r"meta.json \(key 'target_accel_std'\): required key is missing"):
+        read_dataset(folder)
 
 
 def test_optional_vertical_acceleration(folder):

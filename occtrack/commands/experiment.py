@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from occtrack.commands.groups import seed
+from occtrack.commands.groups import quiet_option, seed
 
 PLANNER_EXPERIMENTS = {
     "table1": "Table I: 3 quadrotors x {figure8, spiral, random_walk, random_walk_persistent} x {ours, no-occlusion, "
@@ -35,7 +35,7 @@ def register(subparsers) -> None:
         sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
         sub.add_argument("--out", type=Path, default=Path("runs") / name, help=f"output folder (default runs/{name})")
         sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-        sub.add_argument("--quiet", action="store_true", help="no progress bar")
+        quiet_option(sub)
         if name == "table1":
             sub.add_argument(
                 "--samples",
@@ -90,7 +90,7 @@ def _register_robustness(names) -> None:
         help="set a scenario key in every scenario, TOML value, e.g. planner.visibility_margin_time=0.3 "
         "(repeatable; default none)",
     )
-    sub.add_argument("--quiet", action="store_true", help="no progress bar")
+    quiet_option(sub)
     sub.set_defaults(handler=run_robustness_experiment)
 
 

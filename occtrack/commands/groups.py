@@ -58,3 +58,12 @@ def int_list(text: str, option: str) -> list[int]:
     if not values or min(values) < 1:
         raise InputError(f"{option}: expected positive integers, got {text!r}")
     return values
+
+
+def quiet_option(parser) -> None:
+    """``--quiet`` (no progress bar), the one spelling of every command; ``--no-progress`` is
+    still accepted for it, without a help line of its own."""
+    import argparse
+
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)

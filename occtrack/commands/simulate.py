@@ -7,7 +7,8 @@ import contextlib
 import sys
 from pathlib import Path
 
-from occtrack.commands.groups import endpoint, seed
+from occtrack.commands.groups import endpoint, quiet_option, seed
+from occtrack.commands.planner_help import method_help
 
 
 def register(subparsers) -> None:
@@ -29,7 +30,7 @@ def register(subparsers) -> None:
 
     demo = subparsers.add_parser("demo", help="a short run of the default scenario, with figures")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
-    demo.add_argument("--method", default=None, help="planner (default: the scenario's)")
+    demo.add_argument("--method", default=None, help=method_help("the scenario's planner.method"))
     demo.add_argument("--steps", type=int, default=150, help="number of steps, >= 1 (default 150)")
     demo.set_defaults(handler=run_demo)
 
@@ -43,7 +44,7 @@ RUN_FILES = ("run_*.csv", "top_view_*.png", "error_and_covariance.png")
 
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--method", default=None, help="planner name (default: the scenario's planner.method)")
+    parser.add_argument("--method", default=None, help=method_help("the scenario's planner.method"))
     parser.add_argument("--runs", type=int, default=1, help="number of runs; run k uses seed S + k (default 1)")
     parser.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
     parser.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
@@ -55,7 +56,7 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         "without it such a folder is refused (default off)",
     )
     parser.add_argument("--plot", action="store_true", help="write figures (top view, error and covariance over time)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    quiet_option(parser)
     parser.add_argument(
         "--via-zenoh",
         type=endpoint,

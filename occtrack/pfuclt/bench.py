@@ -13,6 +13,7 @@ import tracemalloc
 
 import numpy as np
 
+from occtrack.errors import InputError
 from occtrack.pfuclt.generator import GeneratorSettings, generate
 from occtrack.pfuclt.runner import run_method
 
@@ -46,12 +47,20 @@ def bench(
     seed: int = 0,
     memory_duration: float = 2.0,
 ) -> dict:
+    datasets = {}
+    for n in robots:  # every dataset first: a team the field cannot hold fails before any timing
+        try:
+            datasets[n] = tuple(
+                generate(GeneratorSettings(robots=n, duration=d), np.random.default_rng(seed + n))
+                for d in (duration, memory_duration)
+            )
+        except ValueError as exc:
+            raise InputError(f"--robots {n}: {exc}") from None
     rows = []
     for n in robots:
-        ds = generate(GeneratorSettings(robots=n, duration=duration), np.random.default_rng(seed + n))
+        ds, short = datasets[n]
         res = run_method(ds, method, seed, particles=particles)
         ms = res.seconds[res.updated] * 1e3
-        short = generate(GeneratorSettings(robots=n, duration=memory_duration), np.random.default_rng(seed + n))
         tracemalloc.start()
         try:
             run_method(short, method, seed, particles=particles)

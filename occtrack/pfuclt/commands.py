@@ -11,9 +11,10 @@ import argparse
 import json
 from pathlib import Path
 
+from occtrack.commands.groups import seed
 from occtrack.errors import InputError
 from occtrack.pfuclt import estimate_command
-from occtrack.pfuclt.arguments import float_list, positive_range
+from occtrack.pfuclt.arguments import float_list, fraction, nonnegative, positive, positive_range
 from occtrack.pfuclt.choices import (
     Fusion,
     StatedNoise,
@@ -32,9 +33,19 @@ def register(subparsers) -> None:
         "10 landmarks, odometry 33 Hz, observations 16.5 Hz, range 3.5 m, occlusions on.",
     )
     g.add_argument("--robots", type=int, required=True, help="number of robots N (required)")
-    g.add_argument("--duration", type=float, required=True, metavar="S", help="length of the dataset, s (required)")
-    g.add_argument("--seed", type=int, required=True, help="seed of the numpy random Generator (required)")
-    g.add_argument("--out", type=Path, required=True, help="dataset folder to write (required)")
+    g.add_argument("--duration", type=positive, required=True, metavar="S", help="length of the dataset, s (required)")
+    g.add_argument("--seed", type=seed, required=True, help="seed of the numpy random Generator (required)")
+    g.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="dataset folder to write (required); a folder that holds a dataset is refused unless --overwrite",
+    )
+    g.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset in --out (its meta.json and CSV files; nothing else is touched)",
+    )
     g.add_argument(
         "--field",
         type=float_list(4, "--field"),
@@ -72,10 +83,10 @@ def register(subparsers) -> None:
         default=True,
         help="robots hide landmarks and the object from each other (default on)",
     )
-    g.add_argument("--odom-rate", type=float, default=33.0, metavar="HZ", help="odometry rate, Hz (default 33)")
+    g.add_argument("--odom-rate", type=positive, default=33.0, metavar="HZ", help="odometry rate, Hz (default 33)")
     g.add_argument(
         "--obs-rate",
-        type=float,
+        type=positive,
         default=16.5,
         metavar="HZ",
         help="observation rate, Hz; odom-rate / obs-rate must be an integer (default 16.5)",
@@ -90,20 +101,20 @@ def register(subparsers) -> None:
     )
     g.add_argument(
         "--noise-scale",
-        type=float,
+        type=positive,
         default=1.0,
         help="factor on every observation noise std, dimensionless (default 1)",
     )
     g.add_argument(
         "--target-accel-std",
-        type=float,
+        type=nonnegative,
         default=2.0,
         metavar="M/S2",
         help="true object horizontal acceleration std, m/s^2 (default 2)",
     )
     g.add_argument(
         "--filter-accel-std",
-        type=float,
+        type=nonnegative,
         default=None,
         metavar="M/S2",
         help="deprecated: target_accel_std written to meta.json instead of the true --target-accel-std, "
@@ -111,7 +122,7 @@ def register(subparsers) -> None:
     )
     g.add_argument(
         "--kick-rate",
-        type=float,
+        type=nonnegative,
         default=0.2,
         metavar="PER_S",
         help="kicks per second while the ball rolls, 1/s (default 0.2)",
@@ -133,7 +144,7 @@ def register(subparsers) -> None:
     )
     g.add_argument(
         "--outlier-fraction",
-        type=float,
+        type=fraction,
         default=0.0,
         metavar="F",
         help="fault: fraction of landmark and object observations replaced by gross outliers, uniform "
@@ -149,7 +160,7 @@ def register(subparsers) -> None:
     )
     g.add_argument(
         "--biased-noise",
-        type=float,
+        type=nonnegative,
         default=0.3,
         metavar="M",
         help="--biased-robot: extra noise std on its observations' x and y, m, unstated (default 0.3)",
@@ -163,7 +174,7 @@ def register(subparsers) -> None:
     )
     g.add_argument(
         "--biased-odometry-scale",
-        type=float,
+        type=nonnegative,
         default=2.0,
         metavar="K",
         help="--biased-robot: factor on its odometry noise std, unstated (default 2)",
@@ -201,12 +212,12 @@ def _register_bench(subparsers) -> None:
         "--method",
         default="pfuclt",
         choices=("pfuclt", "naive", "independent", "ekf"),
-        help="estimator to time (default pfuclt)",
+        help="estimator to time (default pfuclt): pfuclt, naive, independent or ekf",
     )
-    b.add_argument("--duration", type=float, default=20.0, metavar="S", help="dataset length per N, s (default 20)")
+    b.add_argument("--duration", type=positive, default=20.0, metavar="S", help="dataset length per N, s (default 20)")
     b.add_argument(
         "--seed",
-        type=int,
+        type=seed,
         default=0,
         metavar="S",
         help="the dataset for N robots uses seed S + N, the estimator seed S (default 0)",
@@ -220,16 +231,17 @@ def _register_bench(subparsers) -> None:
 def _generate(args) -> int:
     import numpy as np
 
-    from occtrack.pfuclt.dataset import write_dataset
+    from occtrack.outputs import prepare_output_folder
+    from occtrack.pfuclt.dataset import SCHEMAS, write_dataset
     from occtrack.pfuclt.generator import DEFAULT_ALPHAS, GeneratorSettings, generate
 
     if args.robots < 1:
         raise InputError("--robots: must be at least 1")
     if not args.duration > 0:
         raise InputError("--duration: must be positive")
-    ratio = args.odom_rate / args.obs_rate if args.obs_rate > 0 else float("nan")
-    if not (args.odom_rate > 0 and args.obs_rate > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
-        raise InputError(f"--obs-rate: odom-rate / obs-rate must be a positive integer, got {ratio:g}")
+    ratio = args.odom_rate / args.obs_rate  # both positive (argparse types)
+    if not (abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
+        raise InputError(f"--obs-rate: --odom-rate / --obs-rate must be a positive integer, got {ratio:g}")
     lm_range = args.landmark_range or args.obs_range or 3.5
     object_range = args.target_range or args.obs_range or 3.5
     try:
@@ -257,10 +269,14 @@ def _generate(args) -> int:
             biased_odometry_scale=args.biased_odometry_scale,
             stated_noise=args.stated_noise,
         )
-        dataset = generate(settings, np.random.default_rng(args.seed))
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    try:
+        dataset = generate(settings, np.random.default_rng(args.seed))
+    except ValueError as exc:  # the field cannot hold the robots and landmarks at their spacing
+        raise InputError(f"--robots {args.robots}, --landmarks {args.landmarks}, --field: {exc}") from None
     dataset.meta.extra["seed"] = args.seed
+    prepare_output_folder(args.out, "--out", args.overwrite, patterns=("meta.json", *SCHEMAS), what="a dataset")
     write_dataset(dataset, args.out)
     print(
         f"wrote {args.out} ({args.robots} robots, {args.duration:g} s, {len(dataset.landmark_obs)} landmark "

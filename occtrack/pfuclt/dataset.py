@@ -10,12 +10,15 @@ A dataset is a folder (issue 4, "Dataset format"):
   optional ``target_vertical_accel_std`` (other keys are kept verbatim in
   :attr:`DatasetMeta.extra`).
 - ``landmarks.csv`` (``id,x,y``), ``odometry.csv`` (``t,robot,dx,dy,dtheta``),
-  ``landmark_obs.csv`` (``t,robot,landmark,x,y,var_x,var_y,cov_xy``),
-  ``target_obs.csv`` (``t,robot,x,y,z,var_x,var_y,var_z``), and the optional
-  ``truth_robots.csv`` (``t,robot,x,y,theta``) and ``truth_target.csv`` (``t,x,y,z``).
+  ``landmark_obs.csv`` (``t,robot,landmark,x,y,var_x,var_y,cov_xy``), and the optional
+  ``target_obs.csv`` (``t,robot,x,y,z,var_x,var_y,var_z``; absent: localisation only, and the
+  object keys of meta.json become optional), ``truth_robots.csv`` (``t,robot,x,y,theta``) and
+  ``truth_target.csv`` (``t,x,y,z``).
 
 Units are SI (m, s, rad). Readers reject malformed files with an
-:class:`~occtrack.errors.InputError` naming the file, the line, the column and the problem.
+:class:`~occtrack.errors.InputError` naming the file, the line, the column and the problem, and
+put the rows of each time stamp in a canonical order (:func:`canonical_order`), so that results
+do not depend on how a writer ordered the rows within one ``t``.
 
 In Python the tracked body is the *object* everywhere; the files and keys keep their names
 (``target_obs.csv`` is :attr:`Dataset.object_obs`, ``initial_target`` is
@@ -62,7 +65,13 @@ SCHEMAS: dict[str, tuple[tuple[str, bool], ...]] = {
     "truth_robots.csv": (("t", False), ("robot", True), ("x", False), ("y", False), ("theta", False)),
     "truth_target.csv": (("t", False), ("x", False), ("y", False), ("z", False)),
 }
-OPTIONAL_FILES = ("truth_robots.csv", "truth_target.csv")
+OPTIONAL_FILES = ("target_obs.csv", "truth_robots.csv", "truth_target.csv")
+#: meta.json keys of the object, optional when there is no ``target_obs.csv`` (localisation only).
+OBJECT_META_KEYS = ("initial_target", "initial_target_std", "target_accel_std")
+#: Their values when absent: the object starts at the field's centre on the ground, with a prior
+#: std of half the field (m) and 1 m in height; its horizontal acceleration std is 2 m/s^2.
+OBJECT_STD_Z = 1.0
+OBJECT_ACCEL_STD = 2.0
 #: Optional meta.json keys with their meaning when absent (docs/pfuclt.md, "Dataset format").
 OPTIONAL_META_KEYS = ("target_vertical_accel_std",)
 META_KEYS = (
@@ -211,10 +220,11 @@ def _per_robot(path, text, raw, key, robots, length, **checks) -> dict[int, tupl
     return out
 
 
-def read_meta(path: Path) -> DatasetMeta:
-    """Read and validate ``meta.json``."""
+def read_meta(path: Path, with_object: bool = True) -> DatasetMeta:
+    """Read and validate ``meta.json``; without ``with_object`` (no ``target_obs.csv``) the
+    :data:`OBJECT_META_KEYS` may be absent and take their defaults."""
     if not path.is_file():
-        raise InputError(f"{path}: line 1, column 1: required file is missing")
+        raise InputError(f"{path}: required file is missing")
     text = path.read_text(encoding="utf-8")
     try:
         raw = json.loads(text)
@@ -223,8 +233,8 @@ def read_meta(path: Path) -> DatasetMeta:
     if not isinstance(raw, dict):
         raise InputError(f"{path}: line 1, column 1: expected a JSON object")
     for key in META_KEYS:
-        if key not in raw:
-            raise InputError(f"{path}: line 1, column 1 (key '{key}'): required key is missing")
+        if key not in raw and (with_object or key not in OBJECT_META_KEYS):
+            raise InputError(f"{path} (key '{key}'): required key is missing")
     robots = raw["robots"]
     if (
         not isinstance(robots, list)
@@ -239,6 +249,8 @@ def read_meta(path: Path) -> DatasetMeta:
     fld = _number_list(raw["field"], 4)
     if isinstance(fld, str) or not (fld[0] < fld[1] and fld[2] < fld[3]):
         raise _meta_error(path, text, "field", fld if isinstance(fld, str) else "expected xmin < xmax and ymin < ymax")
+    if not with_object:
+        raw = {**_object_defaults(fld), **raw}
     checked = {}
     for key, length, checks in (
         ("initial_pose_std", 3, {"nonneg": True}),
@@ -274,6 +286,16 @@ def read_meta(path: Path) -> DatasetMeta:
         object_vertical_accel_std=None if vertical is None else float(vertical),
         extra={k: v for k, v in raw.items() if k not in META_KEYS + OPTIONAL_META_KEYS},
     )
+
+
+def _object_defaults(fld: tuple[float, ...]) -> dict:
+    """meta.json's object keys for a localisation-only dataset (see :data:`OBJECT_META_KEYS`)."""
+    x0, x1, y0, y1 = fld
+    return {
+        "initial_target": [(x0 + x1) / 2, (y0 + y1) / 2, 0.0],
+        "initial_target_std": [(x1 - x0) / 2, (y1 - y0) / 2, OBJECT_STD_Z],
+        "target_accel_std": OBJECT_ACCEL_STD,
+    }
 
 
 def meta_to_json(meta: DatasetMeta) -> dict:
@@ -344,7 +366,7 @@ def read_table(path: Path, name: str) -> Table:
     schema = SCHEMAS[name]
     names = [c for c, _ in schema]
     if not path.is_file():
-        raise InputError(f"{path}: line 1, column 1: required file is missing")
+        raise InputError(f"{path}: required file is missing")
     lines = path.read_text(encoding="utf-8-sig").splitlines()
     while lines and not lines[-1].strip():
         lines.pop()  # trailing blank lines are harmless
@@ -408,12 +430,48 @@ def _check_ids(path: Path, table: Table, column: str, known, what: str, where: s
         )
 
 
+def canonical_order(table: Table) -> Table:
+    """``table`` with its rows sorted by ``t``, then by every other column in the schema's order
+    (robot, landmark, values): a stable order of the rows within one time stamp, whatever the writer's."""
+    if "t" not in table.data or len(table) < 2:
+        return table
+    # np.lexsort sorts by its last key first; ``t`` is the first column of every schema that has it.
+    order = np.lexsort([table[c] for c in reversed(table.columns)])
+    if np.array_equal(order, np.arange(len(order))):
+        return table
+    return table.select(order)
+
+
+def empty_table(name: str) -> Table:
+    """A table of ``name`` with no rows."""
+    return Table.from_columns(name, **{c: [] for c, _ in SCHEMAS[name]})
+
+
+def _check_robots_have_data(folder: Path, meta: DatasetMeta, tables: dict[str, Table | None]) -> None:
+    """Every robot of meta.json has odometry or observations: a robot without any would be carried
+    through the filter as a pure prior, which is always a mistake in the dataset."""
+    seen: set[int] = set()
+    for name in ("odometry.csv", "landmark_obs.csv", "target_obs.csv"):
+        if tables[name] is not None:
+            seen.update(int(r) for r in np.unique(tables[name]["robot"]))
+    idle = [r for r in meta.robots if r not in seen]
+    if idle:
+        path = folder / "meta.json"
+        line, col = _locate(path.read_text(encoding="utf-8"), "robots")
+        raise InputError(
+            f"{path}: line {line}, column {col} (key 'robots'): robot {idle[0]} has no rows in odometry.csv, "
+            "landmark_obs.csv or target_obs.csv; remove it from robots or add its data"
+        )
+
+
 def read_dataset(folder: str | Path) -> Dataset:
-    """Read a dataset folder; missing optional truth files give ``None``."""
+    """Read a dataset folder: missing optional truth files give ``None``, a missing
+    ``target_obs.csv`` an empty table (localisation only); rows in :func:`canonical_order`."""
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: dataset folder does not exist")
-    meta = read_meta(folder / "meta.json")
+    with_object = (folder / "target_obs.csv").exists()
+    meta = read_meta(folder / "meta.json", with_object=with_object)
     tables: dict[str, Table | None] = {}
     for name in SCHEMAS:
         path = folder / name
@@ -440,14 +498,16 @@ def read_dataset(folder: str | Path) -> Dataset:
         "landmark id",
         "not in landmarks.csv",
     )
+    _check_robots_have_data(folder, meta, tables)
+    ordered = {name: None if table is None else canonical_order(table) for name, table in tables.items()}
     return Dataset(
         meta=meta,
         landmarks=landmarks,
-        odometry=tables["odometry.csv"],
-        landmark_obs=tables["landmark_obs.csv"],
-        object_obs=tables["target_obs.csv"],
-        truth_robots=tables["truth_robots.csv"],
-        truth_object=tables["truth_target.csv"],
+        odometry=ordered["odometry.csv"],
+        landmark_obs=ordered["landmark_obs.csv"],
+        object_obs=ordered["target_obs.csv"] if with_object else empty_table("target_obs.csv"),
+        truth_robots=ordered["truth_robots.csv"],
+        truth_object=ordered["truth_target.csv"],
     )
 
 

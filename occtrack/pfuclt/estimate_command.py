@@ -11,8 +11,9 @@ import json
 import math
 from pathlib import Path
 
+from occtrack.commands.groups import quiet_option, seed
 from occtrack.errors import InputError
-from occtrack.pfuclt.arguments import float_list
+from occtrack.pfuclt.arguments import bounded, float_list, nonnegative, positive
 from occtrack.pfuclt.choices import (
     DropKind,
     Fusion,
@@ -78,8 +79,25 @@ def register(subparsers) -> None:
         help="id of the robot running the filter (default: the first of meta.json's robots)",
     )
     e.add_argument("--particles", type=int, default=250, help="number of particles M (default 250)")
-    e.add_argument("--seed", type=int, default=0, help="seed of the numpy random Generator (default 0)")
-    e.add_argument("--out", type=Path, required=True, help="output folder (required)")
+    e.add_argument("--seed", type=seed, default=0, help="seed of the numpy random Generator (default 0)")
+    e.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default runs/<dataset folder name>_<method>); a folder that holds an earlier "
+        "run is refused unless --overwrite",
+    )
+    e.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier run in --out (its summary.json, CSV files and figures; nothing else is touched)",
+    )
+    e.add_argument(
+        "--plot",
+        action="store_true",
+        help="also write figures: estimated against true paths, particle clouds at a few instants, errors "
+        "over time with the object's visibility (default off)",
+    )
     e.add_argument(
         "--drop-comm",
         action="append",
@@ -118,7 +136,7 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--accel-std",
-        type=float,
+        type=nonnegative,
         default=None,
         metavar="M/S2",
         help="object acceleration std, m/s^2: horizontal for constant-velocity, every axis for "
@@ -126,14 +144,14 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--vertical-accel-std",
-        type=float,
+        type=nonnegative,
         default=None,
         metavar="M/S2",
         help="object vertical acceleration std, m/s^2 (default: meta.json's target_vertical_accel_std, else 20)",
     )
     e.add_argument(
         "--outlier-probability",
-        type=float,
+        type=bounded(0.0, 1.0, open_high=True),
         default=0.05,
         metavar="P",
         help="prior probability that an observation is a gross outlier, uniform within --outlier-range of "
@@ -141,14 +159,14 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--outlier-range",
-        type=float,
+        type=positive,
         default=4.0,
         metavar="M",
         help="outliers are uniform within this distance of the observer, m (default 4)",
     )
     e.add_argument(
         "--noise-scale-rate",
-        type=float,
+        type=nonnegative,
         default=0.05,
         metavar="STEP",
         help="step, in log, of each robot's factor on its stated variances, learnt from its landmarks' NIS; "
@@ -156,14 +174,14 @@ def register(subparsers) -> None:
     )
     e.add_argument(
         "--noise-scale-max",
-        type=float,
+        type=bounded(1.0),
         default=100.0,
         metavar="K",
         help="largest factor on a robot's stated variances (default 100)",
     )
     e.add_argument(
         "--outlier-height",
-        type=float,
+        type=positive,
         default=2.0,
         metavar="M",
         help="an object outlier's height is uniform in [0, this], m (default 2)",
@@ -201,7 +219,7 @@ def register(subparsers) -> None:
         action="store_true",
         help="reuse a robot's latest observations until a newer message arrives (authors' code)",
     )
-    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    quiet_option(e)
     e.add_argument(
         "--record",
         type=Path,
@@ -214,13 +232,20 @@ def register(subparsers) -> None:
     e.set_defaults(handler=run_estimate)
 
 
+#: Files an estimate run writes besides summary.json (removed by --overwrite with the listed figures).
+ESTIMATE_FILES = ("est_robots.csv", "est_target.csv", "est_target_per_robot.csv", "paths.png", "errors.png")
+
+
 def run_estimate(args) -> int:
+    from occtrack.outputs import prepare_output_folder
     from occtrack.pfuclt.baselines.independent import independent_summary, write_per_robot_objects
     from occtrack.pfuclt.dataset import read_dataset
     from occtrack.pfuclt.drops import Drop, apply_drops
+    from occtrack.pfuclt.estimate_report import Snapshots, chain, error_lines, plot_estimate
     from occtrack.pfuclt.methods import make_settings
     from occtrack.pfuclt.metrics import summarize
     from occtrack.pfuclt.runner import write_estimates
+    from occtrack.pfuclt.stepping import step_times
 
     ds = read_dataset(args.dataset)
     robot = ds.meta.robots[0] if args.robot is None else args.robot
@@ -275,10 +300,13 @@ def run_estimate(args) -> int:
         settings = make_settings(args.method, args.particles, **filter_options)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    out = args.out or Path("runs") / f"{args.dataset.resolve().name}_{args.method}"
+    prepare_output_folder(out, "--out", args.overwrite, patterns=ESTIMATE_FILES)
     received = apply_drops(ds, drops)
-    with _recording(args, ds) as on_step:
-        result = _run(args, received, filter_options, ekf_options, mmgo_options, on_step)
-    write_estimates(result, args.out)
+    snapshots = Snapshots(len(step_times(received))) if args.plot else None
+    with _recording(args, ds) as on_record:
+        result = _run(args, received, filter_options, ekf_options, mmgo_options, chain(on_record, snapshots))
+    write_estimates(result, out)
     info = {
         "method": args.method,
         "robot": robot,
@@ -298,11 +326,20 @@ def run_estimate(args) -> int:
     if "diagnostics" in result.info:
         info["diagnostics"] = result.info["diagnostics"]
     summary = summarize(ds, result, drops, info)
+    files = ["est_robots.csv", "est_target.csv"]
     if args.method == "independent":
         summary.update(independent_summary(ds, result, args.fusion))
-        write_per_robot_objects(result, args.out)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote {args.out}: iteration_ms_median {summary['iteration_ms_median']:.3f}")
+        write_per_robot_objects(result, out)
+        files.append("est_target_per_robot.csv")
+    figures = plot_estimate(ds, result, snapshots, out, drops) if args.plot else []
+    summary["target_seen"] = bool(len(ds.object_obs))
+    summary["files"] = files
+    summary["figures"] = [p.name for p in figures]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    for line in error_lines(summary, ds):
+        print(line)
+    written = ", ".join(["summary.json", *files, *summary["figures"]])
+    print(f"wrote {out}: {written}; iteration_ms_median {summary['iteration_ms_median']:.3f}")
     return 0
 
 
@@ -314,7 +351,7 @@ def _run(args, received, filter_options, ekf_options, mmgo_options, on_step):
         args.method,
         args.seed,
         particles=args.particles,
-        progress=not args.no_progress,
+        progress=not args.quiet,
         filter_options=filter_options,
         fusion=args.fusion,
         ekf_options=ekf_options,

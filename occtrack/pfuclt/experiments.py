@@ -1,10 +1,12 @@
 """``occtrack experiment pfuclt-fig2 | pfuclt-fig3 | pfuclt-fig4 | pfuclt-failures | pfuclt-robustness``.
 
 Each command reproduces one experiment of Ahmad, Lawless & Lima (T-RO 2017) in simulation,
-writes ``DIR/<name>.json`` and its box-plot figures in ``DIR``, and shows a tqdm progress bar
-over the estimator runs. Defaults follow the paper; ``--runs``, ``--duration`` and ``--robots``
-make quick smoke runs. The computations are in :mod:`occtrack.pfuclt.experiment_runs`, the
-figures in :mod:`occtrack.pfuclt.experiment_plots`.
+writes ``DIR/<name>.json``, ``DIR/<name>.md`` (the tables, also printed) and its figures in
+``DIR`` (default ``runs/pfuclt-<name>``, apart from the planner experiments' ``runs/<name>``),
+and shows a tqdm progress bar over the estimator runs. Defaults follow the paper; ``--runs``,
+``--duration`` and ``--robots`` make quick smoke runs. The computations are in
+:mod:`occtrack.pfuclt.experiment_runs`, the figures in :mod:`occtrack.pfuclt.experiment_plots`,
+the tables in :mod:`occtrack.pfuclt.experiment_tables`.
 
 The ``experiment`` parent command is shared: :func:`register` joins an existing ``experiment``
 parser if another module made one (the same pattern as ``bench``). Only the standard library is
@@ -18,7 +20,9 @@ import json
 import math
 from pathlib import Path
 
+from occtrack.commands.groups import quiet_option, seed
 from occtrack.errors import InputError
+from occtrack.pfuclt.arguments import positive
 from occtrack.pfuclt.choices import RobotRecovery, values
 
 
@@ -49,13 +53,28 @@ def _nested(subparsers):
     return command_group(subparsers, "experiment", "the papers' experiments (JSON, Markdown, figures)", metavar="NAME")
 
 
-def _common(p, runs: int, duration: float, particles: int) -> None:
-    p.add_argument("--out", type=Path, required=True, help="output folder for the JSON and the figures")
+def _out_options(p, name: str) -> None:
+    """``--out`` (default ``runs/pfuclt-<name>``, apart from the planner's ``runs/<name>``), ``--overwrite``
+    and ``--quiet``."""
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs") / f"pfuclt-{name}",
+        help=f"output folder for the JSON, the Markdown and the figures (default runs/pfuclt-{name}); a folder "
+        "that holds an earlier run is refused unless --overwrite",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier run of this experiment in --out (default off)"
+    )
+    quiet_option(p)
+
+
+def _common(p, name: str, runs: int, duration: float, particles: int) -> None:
+    _out_options(p, name)
     p.add_argument("--runs", type=int, default=runs, help=f"runs (filter seeds) per dataset (default {runs})")
-    p.add_argument("--duration", type=float, default=duration, help=f"dataset length, s (default {duration:g})")
+    p.add_argument("--duration", type=positive, default=duration, help=f"dataset length, s (default {duration:g})")
     p.add_argument("--particles", type=int, default=particles, help=f"particles M (default {particles})")
-    p.add_argument("--seed", type=int, default=0, help="base seed of datasets and filters (default 0)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--seed", type=seed, default=0, help="base seed of datasets and filters (default 0)")
 
 
 def register(subparsers) -> None:
@@ -68,9 +87,9 @@ def register(subparsers) -> None:
         "times; object estimates of the independent PFs fused by average, "
         "weight-sum, inverse-trace, best and best-inverse-trace.",
     )
-    _common(f2, 10, 480.0, 300)
+    _common(f2, "fig2", 10, 480.0, 300)
     f2.add_argument("--robots", type=int, default=4, help="N (default 4)")
-    f2.set_defaults(handler=_fig2)
+    f2.set_defaults(handler=_fig2, experiment_name="pfuclt-fig2")
 
     f3 = nested.add_parser(
         "pfuclt-fig3",
@@ -78,7 +97,7 @@ def register(subparsers) -> None:
         description="Section V-B1: N = 2..10, unbounded range, without (A) and with (B) "
         "occlusions, --datasets datasets x --runs runs per N, M = 250.",
     )
-    _common(f3, 2, 60.0, 250)
+    _common(f3, "fig3", 2, 60.0, 250)
     f3.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
     f3.add_argument("--datasets", type=int, default=3, help="datasets per N (default 3)")
     f3.add_argument(
@@ -87,7 +106,7 @@ def register(subparsers) -> None:
         default=("pfuclt", "naive"),
         help="comma-separated methods (default pfuclt,naive)",
     )
-    f3.set_defaults(handler=_fig3)
+    f3.set_defaults(handler=_fig3, experiment_name="pfuclt-fig3")
 
     f4 = nested.add_parser(
         "pfuclt-fig4",
@@ -95,7 +114,7 @@ def register(subparsers) -> None:
         description="Section V-B2: N = 2..10, range 3 m, occlusions, --datasets datasets x "
         "--runs runs per N, M = 250, PF-UCLT and the naive joint PF.",
     )
-    _common(f4, 2, 60.0, 250)
+    _common(f4, "fig4", 2, 60.0, 250)
     f4.add_argument("--robots", type=_ints, default=(2, 3, 4, 5, 6, 7, 8, 9, 10), help="N values (default 2,...,10)")
     f4.add_argument("--datasets", type=int, default=10, help="datasets per N (default 10)")
     f4.add_argument(
@@ -104,7 +123,7 @@ def register(subparsers) -> None:
         default=("pfuclt", "naive"),
         help="comma-separated methods (default pfuclt,naive)",
     )
-    f4.set_defaults(handler=_fig4)
+    f4.set_defaults(handler=_fig4, experiment_name="pfuclt-fig4")
 
     ff = nested.add_parser(
         "pfuclt-failures",
@@ -114,7 +133,7 @@ def register(subparsers) -> None:
         "teammates at the paper's times (80/85/92 s, temporary until 112-128 s; "
         "scaled down for datasets shorter than 360 s).",
     )
-    _common(ff, 1, 360.0, 250)
+    _common(ff, "failures", 1, 360.0, 250)
     ff.add_argument(
         "--methods",
         type=_names(("pfuclt", "mmgo", "ekf", "naive")),
@@ -128,7 +147,7 @@ def register(subparsers) -> None:
         choices=values(RobotRecovery),
         help="PF methods: re-localise lost robots from their landmarks (default) or not",
     )
-    ff.set_defaults(handler=_failures)
+    ff.set_defaults(handler=_failures, experiment_name="pfuclt-failures")
 
     fr = nested.add_parser(
         "pfuclt-robustness",
@@ -137,12 +156,12 @@ def register(subparsers) -> None:
         "against the acceleration std given to the filters (true 2 m/s^2), the fraction of gross "
         "outliers, misstated odometry alphas and a teammate worse than stated; generated 40 s datasets.",
     )
-    fr.add_argument("--out", type=Path, required=True, help="output folder for the JSON, Markdown and figures")
+    _out_options(fr, "robustness")
     fr.add_argument("--datasets", type=int, default=3, help="datasets per condition (default 3)")
     fr.add_argument("--robots", type=_ints, default=(4,), help="team sizes N (default 4)")
-    fr.add_argument("--duration", type=float, default=40.0, help="dataset length, s (default 40)")
+    fr.add_argument("--duration", type=positive, default=40.0, help="dataset length, s (default 40)")
     fr.add_argument("--particles", type=int, default=250, help="particles M (default 250)")
-    fr.add_argument("--seed", type=int, default=0, help="base seed of datasets and filters (default 0)")
+    fr.add_argument("--seed", type=seed, default=0, help="base seed of datasets and filters (default 0)")
     fr.add_argument(
         "--methods",
         type=_names(("pfuclt", "naive", "independent", "ekf")),
@@ -155,8 +174,7 @@ def register(subparsers) -> None:
         default=("acceleration", "outliers", "odometry", "biased"),
         help="comma-separated sweeps (default acceleration,outliers,odometry,biased)",
     )
-    fr.add_argument("--no-progress", action="store_true", help="no progress bar")
-    fr.set_defaults(handler=_robustness, runs=1)
+    fr.set_defaults(handler=_robustness, runs=1, experiment_name="pfuclt-robustness")
 
 
 def _check(args) -> None:
@@ -194,10 +212,33 @@ class _Progress:
             self.bar.close()
 
 
+#: Each experiment's files (its JSON and Markdown stem, then its figures), removed by --overwrite.
+OUTPUTS = {
+    "pfuclt-fig2": ("fig2", "fig2.png"),
+    "pfuclt-fig3": ("fig3", "fig3.png"),
+    "pfuclt-fig4": ("fig4", "fig4.png"),
+    "pfuclt-failures": ("failures", "fig[6-9].png"),
+    "pfuclt-robustness": ("robustness", "robustness_*.png"),
+}
+
+
+def _prepare(args) -> None:
+    from occtrack.outputs import prepare_output_folder
+
+    stem, figures = OUTPUTS[args.experiment_name]
+    prepare_output_folder(args.out, "--out", args.overwrite, patterns=(f"{stem}.json", f"{stem}.md", figures))
+
+
 def _write(out: Path, name: str, report: dict, figures: list[Path]) -> None:
+    """``<name>.json`` and ``<name>.md`` in ``out``; the Markdown is printed too."""
+    from occtrack.pfuclt.experiment_tables import TABLES
+
     report["figures"] = [p.name for p in figures]
     (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote {out / (name + '.json')} and {', '.join(p.name for p in figures)}")
+    markdown = TABLES[name](report)
+    (out / f"{name}.md").write_text(markdown, encoding="utf-8")
+    print(markdown)
+    print(f"wrote {out / (name + '.json')}, {name}.md and {', '.join(p.name for p in figures)}")
 
 
 def _fig2(args) -> int:
@@ -208,8 +249,8 @@ def _fig2(args) -> int:
     s = Fig2Settings(
         robots=args.robots, duration=args.duration, runs=args.runs, particles=args.particles, seed=args.seed
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    bar = _Progress(2 * s.runs, "pfuclt-fig2", not args.no_progress)
+    _prepare(args)
+    bar = _Progress(2 * s.runs, "pfuclt-fig2", not args.quiet)
     try:
         report, samples = run_fig2(s, bar)
     finally:
@@ -233,9 +274,9 @@ def _fig3(args) -> int:
         methods=args.methods,
         seed=args.seed,
     )
-    args.out.mkdir(parents=True, exist_ok=True)
+    _prepare(args)
     total = len(FIG3_SUBEXPERIMENTS) * len(s.robots) * s.datasets * s.runs * len(s.methods)
-    bar = _Progress(total, "pfuclt-fig3", not args.no_progress)
+    bar = _Progress(total, "pfuclt-fig3", not args.quiet)
     try:
         report, samples = run_fig3(s, bar)
     finally:
@@ -259,8 +300,8 @@ def _fig4(args) -> int:
         methods=args.methods,
         seed=args.seed,
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    bar = _Progress(len(s.robots) * s.datasets * s.runs * len(s.methods), "pfuclt-fig4", not args.no_progress)
+    _prepare(args)
+    bar = _Progress(len(s.robots) * s.datasets * s.runs * len(s.methods), "pfuclt-fig4", not args.quiet)
     try:
         report, samples = run_fig4(s, bar)
     finally:
@@ -284,8 +325,8 @@ def _failures(args) -> int:
         mmgo_stride=args.mmgo_stride,
         robot_recovery=args.robot_recovery,
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    bar = _Progress(failure_run_count(s), "pfuclt-failures", not args.no_progress)
+    _prepare(args)
+    bar = _Progress(failure_run_count(s), "pfuclt-failures", not args.quiet)
     try:
         report, samples = run_failures(s, bar)
     finally:
@@ -298,7 +339,7 @@ def _failures(args) -> int:
 def _robustness(args) -> int:
     _check(args)
     from occtrack.pfuclt.experiment_plots import plot_robustness
-    from occtrack.pfuclt.experiment_robustness import RobustnessSettings, markdown_tables, run_count, run_robustness
+    from occtrack.pfuclt.experiment_robustness import RobustnessSettings, run_count, run_robustness
 
     s = RobustnessSettings(
         robots=args.robots,
@@ -309,13 +350,12 @@ def _robustness(args) -> int:
         methods=args.methods,
         sweeps=args.sweeps,
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    bar = _Progress(run_count(s), "pfuclt-robustness", not args.no_progress)
+    _prepare(args)
+    bar = _Progress(run_count(s), "pfuclt-robustness", not args.quiet)
     try:
         report = run_robustness(s, bar)
     finally:
         bar.close()
     figs = [plot_robustness(name, data, args.out / f"robustness_{name}.png") for name, data in report["sweeps"].items()]
-    (args.out / "robustness.md").write_text(markdown_tables(report), encoding="utf-8")
     _write(args.out, "robustness", report, figs)
     return 0

@@ -329,6 +329,7 @@ def run_mmgo(ds: Dataset, settings: MMGOSettings, *, progress: bool = False) -> 
         "solve_seconds": total,
         "build_seconds": build,
         "lm_iterations": sol["iterations"],
+        "lm_stop": sol["stop"],
         "cost": sol["cost"],
         "gradient_norm": sol["gradient_norm"],
         "variables": problem.n,

@@ -19,8 +19,9 @@ def levenberg_marquardt(problem, x: np.ndarray, max_iterations: int, tolerance: 
 
     ``problem`` needs ``cost(x)``, ``normal_equations(x) -> (cost, D, U, g)`` and
     ``damped_step(D, U, g, lam) -> dx | None`` (``None``: singular). Returns ``x``, ``cost``,
-    ``iterations``, the final gradient ``2 J^T r`` norms, ``cost_history`` and the ``seconds``
-    spent linearising, solving and evaluating the cost.
+    ``iterations``, why it stopped (``stop``: converged, damping limit, iteration limit), the
+    final gradient ``2 J^T r`` norms, ``cost_history`` and the ``seconds`` spent linearising,
+    solving and evaluating the cost.
     """
     lam = 1e-4
     t = time.perf_counter()
@@ -33,6 +34,7 @@ def levenberg_marquardt(problem, x: np.ndarray, max_iterations: int, tolerance: 
 
         bar = tqdm(total=max_iterations, file=sys.stderr, desc="mmgo", unit="it", mininterval=0.5)
     it = 0
+    stop = "iteration limit"
     try:
         while it < max_iterations:
             it += 1
@@ -54,19 +56,26 @@ def levenberg_marquardt(problem, x: np.ndarray, max_iterations: int, tolerance: 
                 _, D, U, g = problem.normal_equations(x)
                 seconds["linearise"] += time.perf_counter() - t
                 if rel < tolerance:
+                    stop = "converged"
                     break
             else:
                 lam *= 5.0
                 if lam > 1e12:
+                    stop = "damping limit"
                     break
     finally:
         if bar is not None:
+            # An early stop is the normal end: the bar ends full, at the iterations run, saying why.
+            bar.total = bar.n
+            bar.set_postfix_str(stop, refresh=False)
+            bar.refresh()
             bar.close()
     grad = 2.0 * g.ravel()
     return {
         "x": x,
         "cost": cost,
         "iterations": it,
+        "stop": stop,
         "gradient_norm": float(np.linalg.norm(grad)),
         "gradient_max": float(np.max(np.abs(grad))) if len(grad) else 0.0,
         "cost_history": history,
