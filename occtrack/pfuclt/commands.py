@@ -13,7 +13,7 @@ from pathlib import Path
 
 from occtrack.commands.groups import seed
 from occtrack.errors import InputError
-from occtrack.pfuclt import estimate_command
+from occtrack.pfuclt import convert_command, estimate_command
 from occtrack.pfuclt.arguments import float_list, fraction, nonnegative, positive, positive_range
 from occtrack.pfuclt.choices import (
     Fusion,
@@ -189,6 +189,7 @@ def register(subparsers) -> None:
     g.set_defaults(handler=_generate)
 
     estimate_command.register(subparsers)
+    convert_command.register(subparsers)
     _register_bench(subparsers)
     from occtrack.pfuclt import experiments  # stdlib-only at import time, like this module
 
