@@ -229,3 +229,11 @@ def test_estimate_prints_its_errors_and_says_when_the_object_was_never_seen(smal
     assert "object never seen" in out and "null" not in out
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert summary["target_seen"] is False and summary["target_error_median_m"] is None
+
+
+def test_bench_pfuclt_keeps_an_existing_json_file(tmp_path, capsys):
+    kept = tmp_path / "bench.json"
+    kept.write_text("mine")
+    _fails(["bench", "pfuclt", "--robots", "2", "--json", str(kept)], capsys, "--overwrite")
+    _fails(["bench", "pfuclt", "--robots", "2", "--json", str(tmp_path / "no" / "b.json")], capsys, "--json")
+    assert kept.read_text() == "mine"

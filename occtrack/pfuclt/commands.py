@@ -224,8 +224,13 @@ def _register_bench(subparsers) -> None:
         help="the dataset for N robots uses seed S + N, the estimator seed S (default 0)",
     )
     b.add_argument(
-        "--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON (default: print only)"
+        "--json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the results as JSON (default: print only); an existing file is refused unless --overwrite",
     )
+    b.add_argument("--overwrite", action="store_true", help="replace an existing --json file (default off)")
     b.set_defaults(handler=_bench)
 
 
@@ -286,6 +291,16 @@ def _generate(args) -> int:
     return 0
 
 
+def _check_json_path(path: Path, overwrite: bool) -> None:
+    """Refuse, before any work, a ``--json`` file that exists (unless ``overwrite``) or cannot be written."""
+    if path.is_dir():
+        raise InputError(f"--json: {path} is a folder")
+    if path.exists() and not overwrite:
+        raise InputError(f"--json: {path} exists; choose another file or pass --overwrite to replace it")
+    if not path.parent.is_dir():
+        raise InputError(f"--json: folder {path.parent} does not exist")
+
+
 def _bench(args) -> int:
     try:
         robots = [int(v) for v in args.robots.split(",")]
@@ -293,6 +308,8 @@ def _bench(args) -> int:
         raise InputError(f"--robots {args.robots!r}: expected comma-separated integers") from None
     if not robots or min(robots) < 1 or args.particles < 1 or not args.duration > 0:
         raise InputError("--robots, --particles and --duration must be positive")
+    if args.json is not None:
+        _check_json_path(args.json, args.overwrite)
     from occtrack.pfuclt.bench import bench, format_linear_fit
 
     report = bench(robots, args.particles, method=args.method, duration=args.duration, seed=args.seed)
