@@ -260,3 +260,14 @@ def test_convert_bag_errors_are_one_line(bag, tmp_path, capsys):
     fails(["convert-bag", str(bag), *base, "--out", str(tmp_path / "d"), *other], "no topic matches")
     assert _convert(bag, tmp_path)[0] == 0
     fails(["convert-bag", str(bag), *base, "--out", str(tmp_path / "data")], "--overwrite")
+
+
+def test_the_scenario_of_the_page_runs(tmp_path, monkeypatch):
+    text = PAGE.read_text(encoding="utf-8")
+    (toml,) = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    (tmp_path / "my_lab.toml").write_text(toml)
+    (tmp_path / "my_path.csv").write_text("t,x,y\n0,0,0\n5,1,0\n10,1,1\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "my_lab.toml", "--method", "hover", "--steps", "3", "--quiet"]) == 0
+    summary = json.loads((tmp_path / "runs" / "my_lab_hover" / "summary.json").read_text())
+    assert summary["scenario"] == "my_lab"
