@@ -237,3 +237,16 @@ def test_bench_pfuclt_keeps_an_existing_json_file(tmp_path, capsys):
     _fails(["bench", "pfuclt", "--robots", "2", "--json", str(kept)], capsys, "--overwrite")
     _fails(["bench", "pfuclt", "--robots", "2", "--json", str(tmp_path / "no" / "b.json")], capsys, "--json")
     assert kept.read_text() == "mine"
+
+
+def test_a_planner_experiment_keeps_an_earlier_run_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "f7"
+    argv = ["experiment", "fig7", "--runs", "1", "--steps", "2", "--workers", "1", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert "fig7.json" in before and any(name.startswith("fig7_") and name.endswith(".png") for name in before)
+    _fails(argv, capsys, "--overwrite")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    (out / "notes.txt").write_text("mine")
+    assert main([*argv, "--overwrite"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted([*before, "notes.txt"])

@@ -34,6 +34,7 @@ def register(subparsers) -> None:
         sub.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
         sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
         sub.add_argument("--out", type=Path, default=Path("runs") / name, help=f"output folder (default runs/{name})")
+        _overwrite_option(sub)
         sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
         quiet_option(sub)
         if name == "table1":
@@ -71,6 +72,7 @@ def _register_robustness(names) -> None:
     sub.add_argument(
         "--out", type=Path, default=Path("runs") / "robustness", help="output folder (default runs/robustness)"
     )
+    _overwrite_option(sub)
     sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     sub.add_argument(
         "--trajectories",
@@ -92,6 +94,23 @@ def _register_robustness(names) -> None:
     )
     quiet_option(sub)
     sub.set_defaults(handler=run_robustness_experiment)
+
+
+def _overwrite_option(parser) -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier run of this experiment in --out (its JSON, Markdown and figures); without it "
+        "such a folder is refused (default off)",
+    )
+
+
+def _prepare(args, name: str) -> None:
+    """Refuse (or, with --overwrite, clear) an --out that holds an earlier run of experiment ``name``."""
+    from occtrack.outputs import prepare_output_folder
+
+    patterns = (f"{name}.json", f"{name}.md", f"{name}_*.png") + (("fig8_topology.png",) if name == "table1" else ())
+    prepare_output_folder(args.out, "--out", args.overwrite, patterns=patterns)
 
 
 def parse_overrides(items: list[str]) -> tuple[tuple[str, object], ...]:
@@ -132,6 +151,7 @@ def run_robustness_experiment(args: argparse.Namespace) -> int:
 
     for trajectory in trajectories:
         with_overrides(load_scenario(trajectory), overrides)  # refuse a bad key before any work
+    _prepare(args, "robustness")
     options = RobustnessOptions(
         args.runs, args.seed, args.steps, args.workers, args.quiet, trajectories, methods, overrides
     )
@@ -165,6 +185,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         if unknown or not methods:
             raise InputError(f"--methods: unknown planner(s) {unknown} (known: {', '.join(planner_names())})")
         kwargs["methods"] = methods
+    _prepare(args, args.experiment_name)
     payload = EXPERIMENTS[args.experiment_name](args.out, options, **kwargs)
     print((args.out / f"{args.experiment_name}.md").read_text())
     print(
