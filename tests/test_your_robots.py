@@ -35,7 +35,7 @@ def _last_poses(out: Path) -> dict[int, np.ndarray]:
 def test_the_hand_written_dataset_of_the_page_estimates(tmp_path, capsys):
     mine = _page_dataset(tmp_path / "mine")
     out = tmp_path / "runs" / "mine"
-    assert main(["estimate", str(mine), "--robot", "7", "--out", str(out), "--quiet"]) == 0
+    assert main(["estimate", str(mine), "--robot", "7", "--out", str(out), "--quiet", "--plot"]) == 0
     printed = capsys.readouterr().out
     assert "robot error: no truth_robots.csv, not measured" in printed
     assert "object error: object never seen (no target_obs.csv rows)" in printed
@@ -46,6 +46,7 @@ def test_the_hand_written_dataset_of_the_page_estimates(tmp_path, capsys):
     assert abs(poses[7][2]) < 0.05 and abs(poses[9][2] - math.pi / 2) < 0.05
     summary = json.loads((out / "summary.json").read_text())
     assert summary["target_seen"] is False and "robot_error_median_m" not in summary
+    assert summary["figures"] == ["paths.png", "errors.png"]  # figures without any truth or object
 
 
 # --- a ROS 2 bag ---------------------------------------------------------------------------------

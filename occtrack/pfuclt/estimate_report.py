@@ -120,9 +120,10 @@ def plot_estimate(ds: Dataset, result: RunResult, snapshots: Snapshots, out: Pat
             t, e = _robot_error_series(ds, result, n, rid)
             top.plot(t, e, color=colours[n % len(colours)], lw=0.8, label=f"robot {rid}")
     top.set(ylabel="robot error (m)", title="Errors over time")
-    if not errors:
+    if errors:
+        top.legend(fontsize=7)
+    else:
         top.text(0.5, 0.5, "no truth_robots.csv", transform=top.transAxes, ha="center")
-    top.legend(fontsize=7)
     # visibility is a property of the observation iterations: between them nothing arrives
     at = np.flatnonzero(result.updated) if result.updated.any() else np.arange(len(result.t))
     _shade(bottom, result.t[at], seen[at])
