@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from occtrack.commands.groups import seed
 from occtrack.commands.planner_help import method_help
 from server import view_command
 from server.config import DEFAULT_ENDPOINT
@@ -41,7 +42,9 @@ def register(subparsers) -> None:
         help="refuse requests larger than N bytes (default 1048576)",
     )
     planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
-    planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
+    planner.add_argument(
+        "--seed", type=seed, default=0, help="seed of the planners' random generators, >= 0 (default 0)"
+    )
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
@@ -134,7 +137,7 @@ def _register_estimator(services) -> None:
         choices=("pfuclt", "naive"),
         help="estimator: pfuclt (Algorithm 1) or naive (joint PF without rearrangement) (default pfuclt)",
     )
-    est.add_argument("--seed", type=int, default=0)
+    est.add_argument("--seed", type=seed, default=0, help="seed of the filter's random generator, >= 0 (default 0)")
     est.add_argument(
         "--latency",
         type=float,

@@ -112,6 +112,9 @@ def _estimate(dataset, out, *extra):
         (["generate-dataset", "--robots", "500", "--duration", "2", "--seed", "0"], "--robots 500"),
         (["bench", "pfuclt", "--robots", "2,1000", "--duration", "1"], "--robots 1000"),
         (["experiment", "pfuclt-fig2", "--seed", "-1"], "argument --seed"),
+        (["serve", "estimator", "--team", "t", "--robot", "1", "--map", "m.csv", "--seed", "-1"], "argument --seed"),
+        (["serve", "planner", "--seed", "-1"], "argument --seed"),
+        (["bench", "recording", "--seed", "-1"], "argument --seed"),
     ],
 )
 def test_bad_pfuclt_options_are_one_line_errors(argv, fragment, small_dataset, tmp_path, capsys):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from occtrack.commands.groups import bench_targets
+from occtrack.commands.groups import bench_targets, seed
 from occtrack.commands.planner_help import method_help
 
 
@@ -18,7 +18,7 @@ def register(subparsers) -> None:
     bench.add_argument("scenario", nargs="?", default="figure8", help="scenario (default figure8)")
     bench.add_argument("--method", default=None, help=method_help("the scenario's, ours for figure8"))
     bench.add_argument("--steps", type=int, default=200, help="steps (default 200)")
-    bench.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    bench.add_argument("--seed", type=seed, default=0, help="seed, >= 0 (default 0)")
     bench.set_defaults(handler=run_bench_recording)
 
 
