@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from occtrack.commands.groups import seed
+from occtrack.commands.planner_help import method_help
 from server import view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
@@ -40,7 +42,9 @@ def register(subparsers) -> None:
         help="refuse requests larger than N bytes (default 1048576)",
     )
     planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
-    planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
+    planner.add_argument(
+        "--seed", type=seed, default=0, help="seed of the planners' random generators, >= 0 (default 0)"
+    )
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
@@ -127,8 +131,13 @@ def _register_estimator(services) -> None:
         help="team, priors and noise (docs/pfuclt.md; default: meta.json beside --map)",
     )
     est.add_argument("--particles", type=int, default=250, help="M (default 250)")
-    est.add_argument("--method", default="pfuclt", choices=("pfuclt", "naive"))
-    est.add_argument("--seed", type=int, default=0)
+    est.add_argument(
+        "--method",
+        default="pfuclt",
+        choices=("pfuclt", "naive"),
+        help="estimator: pfuclt (Algorithm 1) or naive (joint PF without rearrangement) (default pfuclt)",
+    )
+    est.add_argument("--seed", type=seed, default=0, help="seed of the filter's random generator, >= 0 (default 0)")
     est.add_argument(
         "--latency",
         type=float,
@@ -198,7 +207,7 @@ def _register_bench(subparsers) -> None:
     b.add_argument(
         "--method",
         default="chain",
-        help="planner (default chain: planning time is negligible, so the figures show the transport)",
+        help=method_help("chain: planning time is negligible, so the figures show the transport"),
     )
     b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
     b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
