@@ -2,6 +2,7 @@
 produce at full size are in the closing notes, not asserted here)."""
 
 import json
+from pathlib import Path
 
 from occtrack.cli import main
 
@@ -73,3 +74,29 @@ def test_bench_planner_writes_the_documented_keys(tmp_path, capsys):
             assert key in row
         assert row["step_ms_p90"] >= row["step_ms_median"] > 0
     assert "IPOPT" in capsys.readouterr().out
+
+
+def test_robustness_experiment_counts_losses_and_names_scenario_files(tmp_path):
+    """A small grid, one shipped scenario and one scenario file: the JSON's cells and counts
+    agree with the per-run metrics, and the table names the file by its stem."""
+    import shutil
+
+    from occtrack.experiments.robustness import RobustnessOptions, run_robustness
+
+    scenario_file = tmp_path / "my_path.toml"
+    shutil.copy(Path(__file__).resolve().parents[1] / "scenarios" / "zigzag.toml", scenario_file)
+    options = RobustnessOptions(
+        runs=2, seed=3, steps=12, workers=1, trajectories=("figure8", str(scenario_file)), methods=("hover", "chain"),
+        overrides=(), quiet=True,
+    )  # fmt: skip
+    out = tmp_path / "out"
+    run_robustness(out, options)
+    payload = json.loads((out / "robustness.json").read_text())
+    assert set(payload["cells"]) == {f"{t}/{m}" for t in options.trajectories for m in options.methods}
+    for cell in payload["cells"].values():
+        runs = cell["per_run"]
+        assert [r["seed"] for r in runs] == [3, 4]
+        assert cell["runs_with_loss"] == sum(1 for r in runs if r["losses"])
+        assert cell["permanent_losses"] == sum(1 for r in runs if r["lost_at_end"])
+    table = (out / "robustness.md").read_text()
+    assert "| my_path | hover |" in table and "| figure8 | chain |" in table

@@ -172,7 +172,8 @@ def markdown_table(cells: dict, options: RobustnessOptions) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for label, cell in cells.items():
-        trajectory, method = label.split("/", 1)
+        trajectory, method = label.rsplit("/", 1)  # a trajectory may be a scenario file's path
+        trajectory = _trajectory_label(trajectory)
         reacquire = (
             f"{cell['reacquire_s_median']:.1f} / {cell['reacquire_s_max']:.1f}"
             if cell["reacquire_s_median"] is not None
@@ -184,6 +185,11 @@ def markdown_table(cells: dict, options: RobustnessOptions) -> str:
             f"{_interval(cell, 'max_error_m')} | {cell['step_ms_median']:.1f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _trajectory_label(trajectory: str) -> str:
+    """A scenario's name, or a scenario file's stem."""
+    return Path(trajectory).stem if trajectory.endswith(".toml") else trajectory
 
 
 def _plt():
@@ -205,7 +211,7 @@ def plot_losses(cells: dict, options: RobustnessOptions, path: Path) -> Path:
         ax.bar(x - 0.2, [c["runs_with_loss"] / c["runs"] for c in cell], 0.4, label="runs with a loss")
         ax.bar(x + 0.2, [c["permanent_losses"] / c["runs"] for c in cell], 0.4, label="ended lost")
         ax.set_xticks(x, options.methods, rotation=45, ha="right")
-        ax.set_title(trajectory)
+        ax.set_title(_trajectory_label(trajectory))
         ax.set_ylim(0, 1)
     axes[0].set_ylabel(f"fraction of {options.runs} runs")
     axes[0].legend(loc="upper left", fontsize=8)
@@ -228,7 +234,7 @@ def plot_errors(cells: dict, options: RobustnessOptions, path: Path) -> Path:
         ax.bar(x, means, 0.6, yerr=[low, high], capsize=3)
         ax.set_yscale("log")
         ax.set_xticks(x, options.methods, rotation=45, ha="right")
-        ax.set_title(trajectory)
+        ax.set_title(_trajectory_label(trajectory))
     axes[0].set_ylabel("mean tracking error (m), 95 % CI")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
