@@ -39,7 +39,18 @@ def run_metrics(log) -> dict:
         # The factor the filter learnt on the stated acceleration std (occtrack.maneuver).
         "accel_std_factor_median": _accel_factor(log, np.median),
         "accel_std_factor_max": _accel_factor(log, np.max),
+        **_agent_times(log),
     }
+
+
+def _agent_times(log) -> dict:
+    """``agent_step_ms_median`` and ``_max`` (over steps and quadrotors) of a planner whose
+    quadrotors plan each for itself; nothing for the others."""
+    times = getattr(log, "agent_solve_ms", None)
+    finite = times[np.isfinite(times)] if times is not None else np.array([])
+    if not finite.size:
+        return {}
+    return {"agent_step_ms_median": float(np.median(finite)), "agent_step_ms_max": float(np.max(finite))}
 
 
 def _accel_factor(log, fn) -> float:

@@ -223,7 +223,9 @@ class PlannerSettings:
     """Cost weights and horizon of the belief-space MPC (paper Eq. 6, Sec. IV)."""
 
     method: str = setting(
-        "ours", doc="planner used when simulate gets no --method (ours, no-occlusion, random, lattice, chain, hover)"
+        "ours",
+        doc="planner used when simulate gets no --method (ours, no-occlusion, decentralised, random, lattice, "
+        "chain, hover)",
     )
     horizon: int = setting(2, unit="steps", doc="planning horizon h", min=1, max=100)
     alpha: float = setting(1e6, unit="1/m^2", doc="weight of tr(Sigma_target)", min=0.0)
@@ -266,4 +268,30 @@ class PlannerSettings:
         doc="candidates K of the random and lattice planners (about the SQP's time for 3 quadrotors)",
         min=1,
         max=1_000_000,
+    )
+    rounds: int = setting(
+        2,
+        doc="decentralised: best-response rounds K per MPC step, each quadrotor optimising its own controls "
+        "against its teammates' announced plans (docs/planner.md)",
+        min=1,
+        max=100,
+    )
+    round_order: str = setting(
+        "gauss-seidel",
+        doc="decentralised: order of a round; gauss-seidel (quadrotor 0, 1, ... in turn, each seeing the plans "
+        "announced before it) or jacobi (all at once, each seeing the last round's plans)",
+        choices=("gauss-seidel", "jacobi"),
+    )
+    plan_loss: float = setting(
+        0.0,
+        doc="decentralised, simulated: probability that a plan announced to one teammate is lost",
+        min=0.0,
+        max=1.0,
+    )
+    plan_delay: int = setting(
+        0,
+        unit="steps",
+        doc="decentralised, simulated: a plan announced at step k reaches its teammates at step k + plan_delay",
+        min=0,
+        max=1000,
     )

@@ -41,23 +41,55 @@ def with_recovery(planner: Planner, scenario, model) -> Planner:
     return RecoveringPlanner(planner, model, SearchSettings.from_scenario(scenario))
 
 
+def _planner_options(planner):
+    """The :class:`solvers.mpc.PlannerOptions` of a scenario's ``[planner]`` table."""
+    from solvers.mpc import PlannerOptions
+
+    return PlannerOptions(
+        continuation=tuple(planner.continuation),
+        margin_time=planner.visibility_margin_time,
+        pruning=planner.pruning,
+    )
+
+
 def _belief_space(name: str, occlusions: bool) -> None:
     @register_planner(name)
     def factory(scenario, model, rng):
-        from solvers.mpc import BeliefSpacePlanner, PlannerOptions
+        from solvers.mpc import BeliefSpacePlanner
         from solvers.problem import spec_from_scenario
 
         spec = spec_from_scenario(scenario, occlusions=occlusions)
         planner = scenario.planner
-        options = PlannerOptions(
-            continuation=tuple(planner.continuation),
-            margin_time=planner.visibility_margin_time,
-            pruning=planner.pruning,
-        )
         inner = BeliefSpacePlanner(
-            name, spec, scenario.quadrotors.max_speed, planner.availability_slope, planner.deadline_ms, options
+            name,
+            spec,
+            scenario.quadrotors.max_speed,
+            planner.availability_slope,
+            planner.deadline_ms,
+            _planner_options(planner),
         )
         return with_recovery(inner, scenario, model)
+
+
+@register_planner("decentralised")
+def _decentralised(scenario, model, rng):
+    """Each quadrotor's best response to its teammates' plans (:mod:`solvers.decentralised`);
+    ``rng`` draws the simulated plan losses."""
+    from solvers.decentralised import DecentralisedOptions, DecentralisedPlanner
+    from solvers.problem import spec_from_scenario
+
+    planner = scenario.planner
+    inner = DecentralisedPlanner(
+        "decentralised",
+        spec_from_scenario(scenario),
+        scenario.quadrotors.max_speed,
+        planner.availability_slope,
+        planner.deadline_ms,
+        _planner_options(planner),
+        DecentralisedOptions.from_settings(planner),
+        rng,
+    )
+    return with_recovery(inner, scenario, model)
 
 
 def _sampling(kind: str) -> None:

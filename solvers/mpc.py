@@ -158,23 +158,10 @@ class BeliefSpacePlanner:
         iterations = qp_iterations = 0
         status = PlanStatus.OK
         cost = np.nan
-        margin = target_margin(self.spec.model, mean, self.options.margin_time)
-        active = None
-        if self.pruning is Pruning.ON:
-            # The softest slope of the continuation bounds the availability of every slope.
-            active = active_set(
-                self.spec.model,
-                mean,
-                cov,
-                self.spec.horizon,
-                min(self.slopes),
-                margin,
-                self.options.pruning_settings,
-                self.spec.occlusions,
-            )
+        margin, active = self.prepare(mean, cov)
         self.last_active = active
         for slope in self.slopes:
-            cost_of = self._cost_function(mean, cov, slope, margin, active)
+            cost_of = self.cost_function(mean, cov, slope, margin, active)
             if self.backend is SolverBackend.BUILTIN:
                 result = solve_box_sqp(
                     cost_of.cost_and_gradient,
@@ -209,7 +196,25 @@ class BeliefSpacePlanner:
         controls = w.reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
         return Plan(controls, PlanStats(status, iterations, qp_iterations, elapsed, float(cost)))
 
-    def _cost_function(self, mean, cov, slope: float, margin: float, active: ActiveSet | None):
+    def prepare(self, mean: np.ndarray, cov: np.ndarray) -> tuple[float, ActiveSet | None]:
+        """The target's visibility margin (m) at this belief and, with pruning on, its active set."""
+        margin = target_margin(self.spec.model, mean, self.options.margin_time)
+        if self.pruning is not Pruning.ON:
+            return margin, None
+        # The softest slope of the continuation bounds the availability of every slope.
+        active = active_set(
+            self.spec.model,
+            mean,
+            cov,
+            self.spec.horizon,
+            min(self.slopes),
+            margin,
+            self.options.pruning_settings,
+            self.spec.occlusions,
+        )
+        return margin, active
+
+    def cost_function(self, mean, cov, slope: float, margin: float, active: ActiveSet | None):
         """Eq. 6 at this belief and slope: the structured form over ``active``, or the full problem."""
         if active is not None:
             return StructuredProblem(self.spec, mean, cov, slope, margin, active, self.options.compiled_kernels)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -267,11 +267,7 @@ class RecoveringPlanner:
                 self.inner.reset()
                 self._inner_active = True
             inner = self.inner.plan(mean, cov, t)
-            stats = inner.stats
-            return Plan(
-                inner.controls,
-                PlanStats(PlanStatus.RECOVERING, stats.iterations, stats.qp_iterations, stats.solve_ms, stats.cost),
-            )
+            return Plan(inner.controls, replace(inner.stats, status=PlanStatus.RECOVERING))
         else:
             self._inner_active = False
             controls, status = self.search.controls(mean, cov, t), PlanStatus.RECOVERING

@@ -64,6 +64,27 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="plan through a running `occtrack serve planner` at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of "
         "in-process; same results for the same seed (docs/protocol.md)",
     )
+    team = parser.add_argument_group(
+        "decentralised planning (--method decentralised: each quadrotor plans its own controls; docs/planner.md)"
+    )
+    team.add_argument(
+        "--rounds",
+        default=None,
+        metavar="K",
+        help="best-response rounds per MPC step, >= 1 (default: the scenario's planner.rounds)",
+    )
+    team.add_argument(
+        "--plan-loss",
+        default=None,
+        metavar="P",
+        help="probability in [0, 1] that a plan announced to a teammate is lost (default: planner.plan_loss)",
+    )
+    team.add_argument(
+        "--plan-delay",
+        default=None,
+        metavar="STEPS",
+        help="steps, >= 0, before an announced plan reaches the teammates (default: planner.plan_delay)",
+    )
     viz = parser.add_argument_group(
         "recording and live view (docs/visualisation.md; needs the viz extra: pip install 'occtrack[viz]')"
     )
@@ -94,6 +115,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     viz = _viz_settings(args)
     scenario = load_scenario(args.scenario)
     method = args.method or scenario.planner.method
+    scenario = with_team_options(scenario, method, args)
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
     summary = simulate_runs(
         scenario,
@@ -114,6 +136,42 @@ def run_simulate(args: argparse.Namespace) -> int:
         f"(std {summary['max_error_m_std']:.4f}), step {summary['step_ms_median']:.2f} ms; wrote {out}/summary.json"
     )
     return 0
+
+
+#: The options of decentralised planning: (option, ``[planner]`` key, type, lowest, highest).
+TEAM_OPTIONS = (
+    ("--rounds", "rounds", int, 1, 100),
+    ("--plan-loss", "plan_loss", float, 0.0, 1.0),
+    ("--plan-delay", "plan_delay", int, 0, 1000),
+)
+
+
+def with_team_options(scenario, method: str, args: argparse.Namespace):
+    """``scenario`` with the given --rounds, --plan-loss and --plan-delay in its ``[planner]``
+    table; an :class:`InputError` naming the option for a bad value or another method."""
+    import dataclasses
+    import math
+
+    from occtrack.errors import InputError
+
+    changes = {}
+    for option, key, kind, low, high in TEAM_OPTIONS:
+        text = getattr(args, key)
+        if text is None:
+            continue
+        if method != "decentralised":
+            raise InputError(f"{option}: only with --method decentralised (method is {method!r})")
+        try:
+            value = kind(text)
+        except ValueError:
+            noun = "an integer" if kind is int else "a number"
+            raise InputError(f"{option}: expected {noun}, got {text!r}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise InputError(f"{option}: must be in [{low}, {high}], got {text}")
+        changes[key] = value
+    if not changes:
+        return scenario
+    return scenario.replace(planner=dataclasses.replace(scenario.planner, **changes))
 
 
 def _viz_settings(args: argparse.Namespace):

@@ -61,6 +61,9 @@ class PlanStats:
     qp_iterations: int = field(default=0, metadata={"doc": "QP solver iterations over all SQP steps"})
     solve_ms: float = field(default=0.0, metadata={"unit": "ms", "doc": "wall time of the call"})
     cost: float = field(default=float("nan"), metadata={"doc": "objective of Eq. 6 at the returned plan"})
+    #: A planner whose quadrotors plan each for itself: each one's compute time in this call,
+    #: by quadrotor (empty for a planner that plans for the whole team at once).
+    agent_solve_ms: tuple[float, ...] = field(default=(), metadata={"unit": "ms", "doc": "per-quadrotor time"})
 
 
 @dataclass(frozen=True)

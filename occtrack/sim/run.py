@@ -55,6 +55,9 @@ class RunLog:
     found_std: float = 0.1  # m
     quads_cov: np.ndarray | None = None  # (K+1, n, 3, 3), each quadrotor's position covariance block, m^2
     accel_scale: np.ndarray | None = None  # (K+1,), factor on the target's acceleration variance (occtrack.maneuver)
+    #: (K, n) ms, each quadrotor's own planning time, for a planner whose quadrotors plan each for
+    #: itself (``reports_agent_times``); NaN at steps it gave none (a search); None otherwise.
+    agent_solve_ms: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -131,6 +134,7 @@ def simulate(
         lost_std=scenario.tracking.lost_std,
         found_std=scenario.tracking.found_std,
         accel_scale=np.ones(steps + 1),
+        agent_solve_ms=np.full((steps, n), np.nan) if getattr(planner, "reports_agent_times", False) else None,
     )
     adaptation = ManeuverAdaptation(ManeuverSettings.from_scenario(scenario))
     _record(log, 0, model, truth, mean, cov)
@@ -145,6 +149,8 @@ def simulate(
         log.controls[k] = u.reshape(n, 3)
         log.statuses.append(plan.stats.status)
         log.iterations[k] = plan.stats.iterations
+        if log.agent_solve_ms is not None and len(plan.stats.agent_solve_ms) == n:
+            log.agent_solve_ms[k] = plan.stats.agent_solve_ms
         if observer is not None:
             observer(log, k, plan)
 

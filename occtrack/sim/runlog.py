@@ -11,13 +11,14 @@ import numpy as np
 from occtrack.sim.run import RunLog
 
 
-def run_csv_columns(n_quads: int) -> list[str]:
-    """Columns of ``run_<seed>.csv`` (positions in m, controls in m/s, times in s and ms)."""
+def run_csv_columns(n_quads: int, per_agent: bool = False) -> list[str]:
+    """Columns of ``run_<seed>.csv`` (positions in m, controls in m/s, times in s and ms); with
+    ``per_agent`` (a planner whose quadrotors plan each for itself) also ``solve_ms_q<i>``."""
     columns = ["t", "target_x", "target_y", "target_est_x", "target_est_y", "target_cov_trace"]
     for i in range(n_quads):
         columns += [f"q{i}_x", f"q{i}_y", f"q{i}_z", f"q{i}_est_x", f"q{i}_est_y", f"q{i}_est_z"]
         columns += [f"u{i}_x", f"u{i}_y", f"u{i}_z"]
-    return columns + ["solve_ms"]
+    return columns + ["solve_ms"] + ([f"solve_ms_q{i}" for i in range(n_quads)] if per_agent else [])
 
 
 def write_run_csv(log: RunLog, path: Path) -> None:
@@ -26,12 +27,15 @@ def write_run_csv(log: RunLog, path: Path) -> None:
     traces = log.cov_traces
     with open(path, "w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
-        writer.writerow(run_csv_columns(n))
+        agents = log.agent_solve_ms
+        writer.writerow(run_csv_columns(n, agents is not None))
         for k in range(1, log.steps + 1):
             row = [k * log.dt, *log.target_true[k, :2], *log.target_est[k, :2], traces[k]]
             for i in range(n):
                 row += [*log.quads_true[k, i], *log.quads_est[k, i], *log.controls[k - 1, i]]
             row.append(log.solve_ms[k - 1])
+            if agents is not None:
+                row += list(agents[k - 1])
             writer.writerow([f"{v:.9g}" for v in row])
 
 
