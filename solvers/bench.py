@@ -9,6 +9,12 @@ for ten quadrotors) and, optionally, by CasADi's ``sqpmethod`` with ``qpsol='osq
 table reports the time ratio and the relative cost gap (SQP minus reference, over reference).
 Each backend's timing excludes the one-off symbolic construction, reported separately.
 
+Decentralised planning (issue 13, ``--decentralised``): the same team, seed and pruning
+planned by :class:`solvers.decentralised.DecentralisedPlanner`; the rows add each quadrotor's
+own step time and its ratio to the centralised step, in wall time
+(``decentralised_agent_time_ratio``) and in CPU time (``decentralised_agent_cpu_ratio``, the
+fair one on a loaded machine).
+
 Pair pruning (issue 12, :mod:`solvers.pruning`): ``--pruning on`` plans with the pruned
 problem; every planning call's belief and warm start is then also solved without pruning (the
 structured evaluation over every measurement and occluder, equal to the full CasADi problem to
@@ -244,6 +250,49 @@ def bench_team(
     return row
 
 
+def bench_decentralised(
+    n: int, horizon: int, steps: int, seed: int, rounds: int, pruning="off", layout: Layout = Layout.AUTO
+) -> dict:
+    """The same closed loop as :func:`record_cases` with :class:`solvers.decentralised.DecentralisedPlanner`
+    (``rounds`` Gauss-Seidel rounds, no plan loss): each quadrotor's own planning time per step
+    (its set-up and best responses, ``PlanStats.agent_solve_ms``), over all steps and agents
+    (median) and of the slowest agent per step (median over steps), and the whole team's step
+    when all agents run in one process."""
+    from occtrack.sim.run import planner_rng, simulate
+    from solvers.decentralised import DecentralisedOptions, DecentralisedPlanner
+    from solvers.mpc import PlannerOptions
+
+    scenario = _scenario(n, horizon, steps, layout)
+    planner = DecentralisedPlanner(
+        "decentralised",
+        _spec(scenario),
+        scenario.quadrotors.max_speed,
+        scenario.planner.availability_slope,
+        0.0,
+        PlannerOptions(pruning=pruning),
+        DecentralisedOptions(rounds=rounds),
+        planner_rng(seed),
+    )
+    cpu: list[np.ndarray] = []
+    plan = planner.plan
+
+    def recording_plan(mean, cov, t):
+        result = plan(mean, cov, t)
+        cpu.append(planner.last_agent_cpu_ms.copy())
+        return result
+
+    planner.plan = recording_plan
+    log = simulate(scenario, planner, seed)
+    agents = log.agent_solve_ms
+    return {
+        "decentralised_agent_cpu_ms_median": float(np.median(cpu)),
+        "decentralised_rounds": rounds,
+        "decentralised_agent_ms_median": float(np.median(agents)),
+        "decentralised_slowest_agent_ms_median": float(np.median(agents.max(axis=1))),
+        "decentralised_team_step_ms_median": float(np.median(log.solve_ms)),
+    }
+
+
 def format_row(row: dict) -> str:
     text = (
         f"quads {row['quads']:>2}  h {row['horizon']}  step median {row['step_ms_median']:7.2f} ms  p90 "
@@ -265,5 +314,14 @@ def format_row(row: dict) -> str:
             f"\n          CasADi sqpmethod+OSQP {row['casadi_sqp_ms_median']:8.2f} ms "
             f"(x{row['casadi_sqp_time_ratio']:.1f})  "
             f"cost gap median {row['casadi_sqp_cost_gap_rel']:+.2e}"
+        )
+    if "decentralised_agent_ms_median" in row:
+        text += (
+            f"\n          decentralised K={row['decentralised_rounds']}: per agent "
+            f"{row['decentralised_agent_ms_median']:8.2f} ms (x{row['decentralised_agent_time_ratio']:.2f} of the "
+            f"centralised step), cpu {row['decentralised_agent_cpu_ms_median']:8.2f} ms "
+            f"(x{row['decentralised_agent_cpu_ratio']:.2f}), slowest agent "
+            f"{row['decentralised_slowest_agent_ms_median']:8.2f} ms, whole team in one process "
+            f"{row['decentralised_team_step_ms_median']:8.2f} ms"
         )
     return text

@@ -48,6 +48,15 @@ def register(subparsers) -> None:
         help="start layout of the team: ring, grid, or auto (ring up to 10 quadrotors, grid above; default auto)",
     )
     planner.add_argument(
+        "--decentralised",
+        action="store_true",
+        help="also plan the same team with the decentralised planner and report each quadrotor's own step time "
+        "against the centralised step (docs/planner.md; default off)",
+    )
+    planner.add_argument(
+        "--rounds", type=int, default=2, help="best-response rounds of --decentralised, >= 1 (default 2)"
+    )
+    planner.add_argument(
         "--json",
         type=Path,
         default=None,
@@ -70,9 +79,19 @@ def run_bench_planner(args: argparse.Namespace) -> int:
     references = tuple(map(Reference, names))
     if args.horizon < 1 or args.steps < 1:
         raise InputError("--horizon and --steps: must be >= 1")
+    if not 1 <= args.rounds <= 100:
+        raise InputError(f"--rounds: must be in [1, 100], got {args.rounds}")
     rows = []
     for n in sizes:
         row = bench_team(n, args.horizon, args.steps, args.seed, references, args.pruning, args.layout)
+        if args.decentralised:
+            from solvers.bench import bench_decentralised
+
+            row.update(
+                bench_decentralised(n, args.horizon, args.steps, args.seed, args.rounds, row["pruning"], args.layout)
+            )
+            row["decentralised_agent_time_ratio"] = row["decentralised_agent_ms_median"] / row["step_ms_median"]
+            row["decentralised_agent_cpu_ratio"] = row["decentralised_agent_cpu_ms_median"] / row["step_cpu_ms_median"]
         print(format_row(row), flush=True)
         rows.append(row)
     if args.json:

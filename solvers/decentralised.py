@@ -36,6 +36,7 @@ for each) plus its own best responses in every round.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass, field
@@ -47,7 +48,7 @@ from solvers.blas import single_blas_thread
 from solvers.mpc import BeliefSpacePlanner, PlannerOptions
 from solvers.plan_exchange import ExchangeSettings, PlanExchange, shifted
 from solvers.problem import ProblemSpec
-from solvers.sqp import box_qp, solve_box_sqp
+from solvers.sqp import QPSolver, box_qp, solve_box_sqp
 
 
 class RoundOrder(enum.StrEnum):
@@ -80,10 +81,15 @@ class DecentralisedOptions:
     #: step at a new MPC step) rather than afresh from ``2 gamma I`` (measured: more SQP
     #: iterations, the carried curvature is that of the teammates' old plans).
     carry_hessian: bool = False
+    #: SQP iterations of one best response (None: the SQP settings' ``max_iterations``); fewer
+    #: make each round an inexact best response, cheaper per agent.
+    max_iterations: int | None = None
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
             raise ValueError(f"rounds: must be >= 1, got {self.rounds}")
+        if self.max_iterations is not None and self.max_iterations < 1:
+            raise ValueError(f"max_iterations: must be >= 1, got {self.max_iterations}")
         RoundOrder(self.order)  # ValueError naming the value for anything else
         Subproblem(self.subproblem)
 
@@ -179,8 +185,16 @@ class DecentralisedPlanner:
         # w stacks u_k = [u_k^(1); ...; u_k^(n)] step by step (solvers.problem).
         self._index = [np.array([3 * n * k + 3 * i + c for k in range(h) for c in range(3)]) for i in range(n)]
         size = 3 * h if self.subproblem is Subproblem.EMBED else 3 * n * h
-        self._qp = [box_qp(size, options.sqp) for _ in range(n)]
+        qp_settings = options.sqp
+        if QPSolver(qp_settings.qp_solver) is QPSolver.AUTO:
+            # DAQP even on an agent's few variables: measured a fifth less CPU per step than OSQP.
+            qp_settings = dataclasses.replace(qp_settings, qp_solver=QPSolver.DAQP)
+        self._qp = [box_qp(size, qp_settings) for _ in range(n)]
         self._gamma = max(2.0 * spec.weights.gamma, 1e-6)
+        sqp = options.sqp
+        if decentralised.max_iterations is not None:
+            sqp = dataclasses.replace(sqp, max_iterations=decentralised.max_iterations)
+        self._sqp = sqp
         self.exchange = PlanExchange(n, h, decentralised.exchange, rng)
         self.reset()
 
@@ -192,6 +206,9 @@ class DecentralisedPlanner:
         #: Joint cost (Eq. 6 at the last slope) at the start and after each round of the last plan,
         #: with ``record_rounds``.
         self.round_costs: list[float] = []
+        #: Each agent's CPU time (ms, this thread) in the last plan, alongside the wall times of
+        #: ``PlanStats.agent_solve_ms``: on a loaded machine the wall time includes waiting for a core.
+        self.last_agent_cpu_ms = np.zeros(self.n)
 
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         with single_blas_thread():
@@ -205,12 +222,13 @@ class DecentralisedPlanner:
         return np.clip(view, -self.max_speed, self.max_speed)
 
     def _plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         step = int(round(t / self.spec.model.dt))
         self.exchange.deliver(step)
         margin, active = self.core.prepare(mean, cov)
         costs = [self.core.cost_function(mean, cov, slope, margin, active) for slope in self.core.slopes]
         agent_ms = np.full(self.n, (time.perf_counter() - started) * 1e3)
+        agent_cpu = np.full(self.n, (time.thread_time() - cpu_started) * 1e3)
         own = np.clip(shifted(self._own.swapaxes(0, 1), step - self._own_step), -self.max_speed, self.max_speed)
         own = own.swapaxes(0, 1).copy()
         if step != self._own_step:
@@ -225,12 +243,13 @@ class DecentralisedPlanner:
             statuses = []
             for i in range(self.n):
                 view = views[i] if views is not None else self._view(i, step, own)
-                clock = time.perf_counter()
+                clock, cpu_clock = time.perf_counter(), time.thread_time()
                 deadline = None
                 if self.deadline_ms > 0:
                     deadline = clock + max(self.deadline_ms - agent_ms[i], 0.0) / 1e3
                 response = self._best_response(i, view.reshape(-1), costs, deadline)
                 agent_ms[i] += (time.perf_counter() - clock) * 1e3
+                agent_cpu[i] += (time.thread_time() - cpu_clock) * 1e3
                 iterations[i] += response.iterations
                 qp_iterations[i] += response.qp_iterations
                 statuses.append(response.status)
@@ -246,6 +265,7 @@ class DecentralisedPlanner:
             if record:
                 self.round_costs.append(float(costs[-1](self._joint(own))))
         self._own, self._own_step = own, step
+        self.last_agent_cpu_ms = agent_cpu
         joint = self._joint(own)
         cost = self.round_costs[-1] if record else float(costs[-1](joint))
         status = min(statuses, key=_SEVERITY.index)
@@ -280,7 +300,7 @@ class DecentralisedPlanner:
         for cost_full in costs:
             cost_of = _AgentCost(cost_full, joint, index) if embed else cost_full
             result = solve_box_sqp(
-                cost_of.cost_and_gradient, w, lower, upper, self.core.options.sqp, self._qp[agent], hessian, deadline
+                cost_of.cost_and_gradient, w, lower, upper, self._sqp, self._qp[agent], hessian, deadline
             )
             status = result.status
             iterations += result.iterations
@@ -290,7 +310,7 @@ class DecentralisedPlanner:
             w, hessian = result.w, result.hessian
             if status is PlanStatus.DEADLINE:
                 break
-        if status is PlanStatus.NON_FINITE or not np.isfinite(cost_of(w)):
+        if status is PlanStatus.NON_FINITE:
             if np.all(np.isfinite(w)) and np.isfinite(cost_of(w)):
                 status = PlanStatus.FALLBACK_WARM_START
             else:

@@ -221,3 +221,89 @@ def test_bad_team_options_are_refused_in_one_line(tmp_path, capsys, options, mes
     err = capsys.readouterr().err
     assert err == f"occtrack simulate: error: {message}\n"
     assert not out.exists()
+
+
+def test_cell_summary_pairs_each_seed_with_ours():
+    from occtrack.experiments.decentralised import cell_summary
+
+    def run(mean, worst, agent=None):
+        r = {"mean_error_m": mean, "max_error_m": worst, "step_ms_median": 10.0, "losses": 0}
+        return r if agent is None else {**r, "agent_step_ms_median": agent}
+
+    ours = [run(0.10, 0.2), run(0.10, 0.3), run(0.20, 0.4)]
+    mine = [run(0.12, 0.2, 3.0), run(0.11, 0.3, 5.0), run(0.22, 0.5, 4.0)]
+    cell = cell_summary(mine, ours)
+    assert cell["mean_error_vs_ours"]["mean"] == pytest.approx((0.02 + 0.01 + 0.02) / 3)
+    assert cell["mean_error_vs_ours"]["verdict"] == "higher"  # every seed higher, little spread
+    assert cell["max_error_vs_ours"]["mean"] == pytest.approx(0.1 / 3)
+    assert cell["mean_error_ratio"] == pytest.approx(0.45 / 0.40)
+    assert cell["agent_step_ms_median"] == 4.0
+    assert cell_summary(ours, ours)["agent_step_ms_median"] is None
+
+
+def test_experiment_scenarios_carry_the_variant_and_the_team():
+    from occtrack.experiments.decentralised import scenario_for, variants
+
+    grid = variants()
+    assert [v.label for v in grid] == [
+        "ours",
+        "K=1",
+        "K=2",
+        "K=4",
+        "K=2, loss 10 %",
+        "K=2, loss 30 %",
+        "K=2, loss 50 %",
+    ]
+    scenario = scenario_for("spiral", 10, grid[-2])
+    assert scenario.n_quads == 10 and scenario.trajectory.kind == "spiral"
+    assert (scenario.planner.rounds, scenario.planner.plan_loss) == (2, 0.3)
+    assert scenario_for("figure8", 3, grid[0]).quadrotors == load_scenario("figure8").quadrotors
+
+
+def test_experiment_command_writes_every_cell(tmp_path):
+    import json
+
+    out = tmp_path / "exp"
+    argv = ["experiment", "decentralised", "--runs", "1", "--steps", "3", "--teams", "2"]
+    assert main([*argv, "--trajectories", "figure8", "--workers", "1", "--quiet", "--out", str(out)]) == 0
+    payload = json.loads((out / "decentralised.json").read_text())
+    cells = payload["cells"]
+    assert len(cells) == 7
+    ours = cells["figure8/n=2/ours"]
+    assert ours["mean_error_ratio"] == 1.0 and ours["mean_error_vs_ours"]["mean"] == 0.0
+    assert all(c["agent_step_ms_median"] > 0 for label, c in cells.items() if not label.endswith("ours"))
+    assert "| figure8 | 2 | K=2, loss 30 % |" in (out / "decentralised.md").read_text()
+    assert all((out / name).exists() for name in ("decentralised_errors.png", "decentralised_loss.png"))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["experiment", "decentralised", "--teams", "0"], "--teams: expected positive integers, got '0'"),
+        (["experiment", "decentralised", "--runs", "0"], "--runs, --workers and --steps: must be >= 1"),
+        (["bench", "planner", "--decentralised", "--rounds", "0"], "--rounds: must be in [1, 100], got 0"),
+    ],
+)
+def test_experiment_and_bench_options_are_checked(tmp_path, capsys, argv, message):
+    assert main([*argv, "--out" if argv[0] == "experiment" else "--json", str(tmp_path / "x")]) == 2
+    assert capsys.readouterr().err.strip().endswith(message)
+    assert not (tmp_path / "x").exists()
+
+
+def test_bench_reports_each_agents_step_against_the_centralised_one(tmp_path):
+    import json
+
+    path = tmp_path / "bench.json"
+    argv = ["bench", "planner", "--quads", "2", "--steps", "3", "--reference", "none", "--decentralised"]
+    assert main([*argv, "--rounds", "1", "--json", str(path)]) == 0
+    (row,) = json.loads(path.read_text())["results"]
+    assert row["decentralised_rounds"] == 1
+    assert row["decentralised_agent_time_ratio"] == pytest.approx(
+        row["decentralised_agent_ms_median"] / row["step_ms_median"]
+    )
+    assert row["decentralised_agent_cpu_ratio"] == pytest.approx(
+        row["decentralised_agent_cpu_ms_median"] / row["step_cpu_ms_median"]
+    )
+    assert row["decentralised_agent_cpu_ms_median"] > 0
+    # At every step the whole team (all agents in one process) takes at least its slowest agent.
+    assert row["decentralised_team_step_ms_median"] >= row["decentralised_slowest_agent_ms_median"] > 0

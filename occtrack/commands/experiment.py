@@ -57,6 +57,56 @@ def register(subparsers) -> None:
             )
         sub.set_defaults(handler=run_experiment, experiment_name=name)
     _register_robustness(names)
+    _register_decentralised(names)
+
+
+def _register_decentralised(names) -> None:
+    description = (
+        "decentralised planning (each quadrotor plans for itself) at K = 1, 2, 4 rounds and 10, 30, 50 %% plan "
+        "loss against the centralised ours: figure8, spiral, random_walk x 3 and 10 quadrotors"
+    )
+    sub = names.add_parser("decentralised", help=description, description=description.replace("%%", "%"))
+    sub.add_argument("--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)")
+    sub.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
+    sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
+    sub.add_argument(
+        "--out", type=Path, default=Path("runs") / "decentralised", help="output folder (default runs/decentralised)"
+    )
+    sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    sub.add_argument(
+        "--trajectories",
+        default="figure8,spiral,random_walk",
+        help="comma-separated scenario names (default figure8,spiral,random_walk)",
+    )
+    sub.add_argument("--teams", default="3,10", help="comma-separated team sizes (default 3,10)")
+    sub.add_argument("--quiet", action="store_true", help="no progress bar")
+    sub.set_defaults(handler=run_decentralised_experiment)
+
+
+def run_decentralised_experiment(args: argparse.Namespace) -> int:
+    from occtrack.commands.groups import int_list
+    from occtrack.errors import InputError
+    from occtrack.experiments.decentralised import DecentralisedExperimentOptions, run_decentralised_experiment
+    from occtrack.scenario import load_scenario
+    from occtrack.sim.planner_registry import check_planner_name
+
+    if args.runs < 1 or args.workers < 1 or (args.steps is not None and args.steps < 1):
+        raise InputError("--runs, --workers and --steps: must be >= 1")
+    trajectories = tuple(t.strip() for t in args.trajectories.split(",") if t.strip())
+    if not trajectories:
+        raise InputError("--trajectories: give at least one name")
+    for trajectory in trajectories:
+        load_scenario(trajectory)  # refuse an unknown name before any work
+    teams = tuple(int_list(args.teams, "--teams"))
+    for method in ("ours", "decentralised"):
+        check_planner_name(method)
+    options = DecentralisedExperimentOptions(
+        args.runs, args.seed, args.steps, args.workers, args.quiet, trajectories, teams
+    )
+    payload = run_decentralised_experiment(args.out, options)
+    print((args.out / "decentralised.md").read_text())
+    print(f"wrote {args.out}/decentralised.json, decentralised.md and {len(payload['figures'])} figures")
+    return 0
 
 
 def _register_robustness(names) -> None:
