@@ -251,11 +251,18 @@ def bench_team(
 
 
 def bench_decentralised(
-    n: int, horizon: int, steps: int, seed: int, rounds: int, pruning="off", layout: Layout = Layout.AUTO
+    n: int,
+    horizon: int,
+    steps: int,
+    seed: int,
+    rounds: int,
+    pruning="off",
+    layout: Layout = Layout.AUTO,
+    subproblem: str = "embed",
 ) -> dict:
     """The same closed loop as :func:`record_cases` with :class:`solvers.decentralised.DecentralisedPlanner`
     (``rounds`` Gauss-Seidel rounds, no plan loss): each quadrotor's own planning time per step
-    (its set-up and best responses, ``PlanStats.agent_solve_ms``), over all steps and agents
+    (its set-up and best responses, ``PlanStats.agent_solve_ms``; its CPU time too), over all steps and agents
     (median) and of the slowest agent per step (median over steps), and the whole team's step
     when all agents run in one process."""
     from occtrack.sim.run import planner_rng, simulate
@@ -270,7 +277,7 @@ def bench_decentralised(
         scenario.planner.availability_slope,
         0.0,
         PlannerOptions(pruning=pruning),
-        DecentralisedOptions(rounds=rounds),
+        DecentralisedOptions(rounds=rounds, subproblem=subproblem),
         planner_rng(seed),
     )
     cpu: list[np.ndarray] = []
@@ -287,6 +294,7 @@ def bench_decentralised(
     return {
         "decentralised_agent_cpu_ms_median": float(np.median(cpu)),
         "decentralised_rounds": rounds,
+        "decentralised_subproblem": str(subproblem),
         "decentralised_agent_ms_median": float(np.median(agents)),
         "decentralised_slowest_agent_ms_median": float(np.median(agents.max(axis=1))),
         "decentralised_team_step_ms_median": float(np.median(log.solve_ms)),

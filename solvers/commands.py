@@ -57,6 +57,13 @@ def register(subparsers) -> None:
         "--rounds", type=int, default=2, help="best-response rounds of --decentralised, >= 1 (default 2)"
     )
     planner.add_argument(
+        "--subproblem",
+        choices=("embed", "bounds"),
+        default="embed",
+        help="how --decentralised holds the teammates' controls: as constants (embed) or by equal bounds of the "
+        "joint problem (bounds; default embed)",
+    )
+    planner.add_argument(
         "--json",
         type=Path,
         default=None,
@@ -88,7 +95,9 @@ def run_bench_planner(args: argparse.Namespace) -> int:
             from solvers.bench import bench_decentralised
 
             row.update(
-                bench_decentralised(n, args.horizon, args.steps, args.seed, args.rounds, row["pruning"], args.layout)
+                bench_decentralised(
+                    n, args.horizon, args.steps, args.seed, args.rounds, row["pruning"], args.layout, args.subproblem
+                )
             )
             row["decentralised_agent_time_ratio"] = row["decentralised_agent_ms_median"] / row["step_ms_median"]
             row["decentralised_agent_cpu_ratio"] = row["decentralised_agent_cpu_ms_median"] / row["step_cpu_ms_median"]

@@ -297,7 +297,7 @@ def test_bench_reports_each_agents_step_against_the_centralised_one(tmp_path):
     argv = ["bench", "planner", "--quads", "2", "--steps", "3", "--reference", "none", "--decentralised"]
     assert main([*argv, "--rounds", "1", "--json", str(path)]) == 0
     (row,) = json.loads(path.read_text())["results"]
-    assert row["decentralised_rounds"] == 1
+    assert (row["decentralised_rounds"], row["decentralised_subproblem"]) == (1, "embed")
     assert row["decentralised_agent_time_ratio"] == pytest.approx(
         row["decentralised_agent_ms_median"] / row["step_ms_median"]
     )
