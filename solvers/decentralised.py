@@ -316,8 +316,8 @@ class DecentralisedPlanner:
             else:
                 w, status = np.zeros_like(w), PlanStatus.FALLBACK_HOVER
         w = np.clip(w, lower, upper)
-        self._hessians[agent] = (
-            hessian if status not in (PlanStatus.FALLBACK_HOVER, PlanStatus.FALLBACK_WARM_START) else None
-        )
+        if embed and self.settings.carry_hessian:
+            fallback = status in (PlanStatus.FALLBACK_HOVER, PlanStatus.FALLBACK_WARM_START)
+            self._hessians[agent] = None if fallback else hessian
         mine = w if embed else w[index]
         return _Response(mine.reshape(self.horizon, 3), status, iterations, qp_iterations)

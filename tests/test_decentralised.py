@@ -307,3 +307,27 @@ def test_bench_reports_each_agents_step_against_the_centralised_one(tmp_path):
     assert row["decentralised_agent_cpu_ms_median"] > 0
     # At every step the whole team (all agents in one process) takes at least its slowest agent.
     assert row["decentralised_team_step_ms_median"] >= row["decentralised_slowest_agent_ms_median"] > 0
+
+
+def test_iteration_cap_carried_hessians_and_the_per_agent_deadline():
+    _, spec, mean, cov = _small(2)
+    capped = _decentralised(spec, rounds=3, max_iterations=2).plan(mean, cov, 0.0)
+    assert 0 < capped.stats.iterations <= 3 * 2
+    carried = _decentralised(spec, rounds=3, carry_hessian=True, record_rounds=True)
+    for k in range(3):
+        plan = carried.plan(mean, cov, k * spec.model.dt)
+        assert np.all(np.diff(carried.round_costs) <= 1e-9 * np.abs(carried.round_costs[:-1]))
+    assert all(B is not None and B.shape == (6, 6) for B in carried._hessians)
+    late = DecentralisedPlanner(
+        "decentralised",
+        spec,
+        1.0,
+        5.0,
+        1e-6,  # ms: spent by the set-up already, so no SQP iteration starts
+        PlannerOptions(margin_time=0.25),
+        DecentralisedOptions(rounds=2),
+        np.random.default_rng(0),
+    )
+    plan = late.plan(mean, cov, 0.0)
+    assert plan.stats.status == "deadline" and plan.stats.iterations == 0
+    np.testing.assert_array_equal(plan.controls, 0.0)  # the warm start of a first plan
