@@ -86,17 +86,20 @@ def run_bench_planner(args: argparse.Namespace) -> int:
     references = tuple(map(Reference, names))
     if args.horizon < 1 or args.steps < 1:
         raise InputError("--horizon and --steps: must be >= 1")
-    if not 1 <= args.rounds <= 100:
-        raise InputError(f"--rounds: must be in [1, 100], got {args.rounds}")
+    # Callers may build the namespace without the decentralised options (they are off then).
+    decentralised = getattr(args, "decentralised", False)
+    rounds, subproblem = getattr(args, "rounds", 2), getattr(args, "subproblem", "embed")
+    if not 1 <= rounds <= 100:
+        raise InputError(f"--rounds: must be in [1, 100], got {rounds}")
     rows = []
     for n in sizes:
         row = bench_team(n, args.horizon, args.steps, args.seed, references, args.pruning, args.layout)
-        if args.decentralised:
+        if decentralised:
             from solvers.bench import bench_decentralised
 
             row.update(
                 bench_decentralised(
-                    n, args.horizon, args.steps, args.seed, args.rounds, row["pruning"], args.layout, args.subproblem
+                    n, args.horizon, args.steps, args.seed, rounds, row["pruning"], args.layout, subproblem
                 )
             )
             row["decentralised_agent_time_ratio"] = row["decentralised_agent_ms_median"] / row["step_ms_median"]
