@@ -87,8 +87,8 @@ class CameraOverride:
 
     def applied_to(self, camera: CameraSettings) -> CameraSettings:
         """``camera`` with the keys set here replaced (``ValueError`` naming the key if near >= far)."""
-        changes = {name: value for name, value in self.__dict__.items() if value is not None}
-        return dataclasses.replace(camera, **changes)
+        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(CameraOverride)}
+        return dataclasses.replace(camera, **{name: value for name, value in changes.items() if value is not None})
 
 
 @dataclass(frozen=True)
@@ -102,10 +102,6 @@ class GlobalCameraSettings(CameraOverride):
         doc="false: there is no global camera (no measurements of absolute positions; the team only "
         "measures itself and the target)",
     )
-
-    def applied_to(self, camera: CameraSettings) -> CameraSettings:
-        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(CameraOverride)}
-        return dataclasses.replace(camera, **{k: v for k, v in changes.items() if v is not None})
 
 
 @dataclass(frozen=True)
