@@ -158,3 +158,17 @@ def test_recordings_draw_each_camera_with_its_own_view():
     assert cameras(recorder) == ["camera/global", "camera/quad0", "camera/quad1", "camera/quad2"]
     hidden = TeamRecorder(scenario_from_mapping({"global_camera": {"enabled": False}}), sink=None)
     assert cameras(hidden) == ["camera/quad0", "camera/quad1", "camera/quad2"]
+
+
+def test_new_tables_survive_the_plain_mapping_round_trip_the_services_use():
+    import json
+
+    from occtrack.scenario import scenario_to_mapping
+
+    for scenario in (
+        scenario_from_mapping(MIXED),
+        load_scenario("wall"),
+        scenario_from_mapping({"global_camera": {"enabled": False}}),
+    ):
+        mapping = json.loads(json.dumps(scenario_to_mapping(scenario)))
+        assert scenario_from_mapping(mapping) == scenario
