@@ -238,9 +238,12 @@ def test_mmgo_progress_bar_ends_full_when_it_converges_early(dataset, tmp_path, 
 @pytest.mark.parametrize(
     "command, fragment",
     [
-        (("simulate",), "planner: chain, hover, lattice, level-based, no-occlusion, ours, random (default"),
-        (("demo",), "planner: chain, hover"),
-        (("bench", "recording"), "planner: chain, hover"),
+        (
+            ("simulate",),
+            "planner: chain, decentralised, hover, lattice, level-based, no-occlusion, ours, random (default",
+        ),
+        (("demo",), "planner: chain, decentralised, hover"),
+        (("bench", "recording"), "planner: chain, decentralised, hover"),
         (("estimate",), "pfuclt (Algorithm 1; the default), naive"),
         (("bench", "pfuclt"), "pfuclt, naive, independent or ekf"),
         (("serve", "estimator"), "pfuclt (Algorithm 1) or naive"),
@@ -254,5 +257,9 @@ def test_every_method_option_lists_the_methods(command, fragment):
     node = cli.build_parser()
     for name in command:
         node = next(a for a in node._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
-    text = " ".join(node.format_help().split()).replace("no- occlusion", "no-occlusion")
+    text = (
+        " ".join(node.format_help().split())
+        .replace("no- occlusion", "no-occlusion")
+        .replace("level- based", "level-based")
+    )
     assert fragment in text, text
