@@ -15,6 +15,8 @@ teammate is simply missing messages). Rows of one iteration are put together in 
 of ``meta.robots`` as in the files, so a dataset streamed in time order gives exactly the
 in-process ``occtrack estimate`` result. A message for a time already processed is *late*:
 it is fused into the next iteration (odometry increments must not be lost) and counted.
+An instance that joins a running stream starts from another instance's estimate and catches
+up by merging iterations (:mod:`server.stream_order`, ``docs/protocol.md``).
 
 Threads: Zenoh callbacks only decode and buffer (they never raise); one worker thread steps
 the filter and publishes. :meth:`EstimatorService.close` undeclares everything and closes
@@ -33,10 +35,11 @@ from typing import Literal, get_args
 import numpy as np
 
 from server.config import ZenohSettings
-from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_robot_message
+from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_estimate, decode_robot_message
 from server.keys import DEFAULT_PREFIX, RobotLeaf, is_prefix, is_team_name, robot_base, robot_key
 from server.schema import DEFAULT_MAX_PAYLOAD_BYTES, ENCODING, SchemaError, check_encoding
 from server.service_base import ErrorCounts, ZenohService
+from server.stream_order import StreamOrder, merge_rows
 
 log = logging.getLogger("occtrack.server.estimator")
 
@@ -54,6 +57,14 @@ class EstimatorSettings:
     seed: int = 0
     t0: float = 0.0  # s, time of the priors
     latency_s: float = 0.5  # wall s of silence after which a robot is not waited for
+    join_after_s: float = 1.0  # data s after t0: a first iteration later than this joins a running stream
+    join_wait_s: float = 1.0  # wall s a joining instance waits for another instance's estimate
+    # Catching up: once an iteration has waited catch_up_s wall s, the ready iterations within
+    # merge_s data s after it run as one (every odometry row, each robot's newest observations);
+    # None: never (every time stamp its own iteration, the exact replay of a dataset).
+    catch_up_s: float | None = 0.25
+    merge_s: float = 0.1
+    max_pending: int = 5000  # messages waiting for their iteration; beyond, the oldest iteration runs
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
     filter_options: dict = field(default_factory=dict)  # extra FilterSettings fields
 
@@ -70,6 +81,12 @@ class EstimatorSettings:
             raise InputError(f"--latency: must be > 0 s, got {self.latency_s}")
         if self.particles < 1:
             raise InputError(f"--particles: must be >= 1, got {self.particles}")
+        if self.catch_up_s is not None and not self.catch_up_s > 0:
+            raise InputError(f"catch_up_s: must be > 0 s or None, got {self.catch_up_s}")
+        if not self.merge_s >= 0:
+            raise InputError(f"merge_s: must be >= 0 s, got {self.merge_s}")
+        if self.max_pending < 1:
+            raise InputError(f"--max-pending: must be >= 1, got {self.max_pending}")
 
 
 @dataclass
@@ -79,6 +96,11 @@ class EstimatorStats(ErrorCounts):
     messages: int = 0
     iterations: int = 0
     late: int = 0
+    merged: int = 0  # iterations merged into a later one while catching up
+    forced: int = 0  # iterations run early because max_pending messages were waiting
+    refused: int = 0  # messages refused (busy) because the worker was far behind
+    joined_from: int | None = None  # the teammate whose estimate started a late-joining instance
+    joined_skipped: int = 0  # time stamps a joining instance dropped, already in that estimate
     last_late: tuple | None = None  # (kind, robot, t, newest processed t) of the newest late message
 
 
@@ -117,25 +139,37 @@ class EstimatorService(ZenohService):
         self.filter = self._make_filter()
         self._lock = threading.Condition()
         self._pending: dict[float, list] = {}  # t -> [(index, kind, message)]
-        self._watermark = {r: -np.inf for r in self.robot_ids}  # newest t per robot
+        self._pending_count = 0  # messages in _pending
+        self._arrived: dict[float, float] = {}  # t -> wall time its first message arrived
+        # How far each robot's stream is complete; a gap in seq is given up after latency_s.
+        self._order = {r: StreamOrder(settings.latency_s) for r in self.robot_ids}
         self._heard: dict[int, float] = {}  # wall time of each robot's newest message
-        self._next_seq = {r: 0 for r in self.robot_ids}  # next seq expected per robot
-        self._early: dict[int, dict[int, float]] = {r: {} for r in self.robot_ids}  # seq -> t, ahead of a gap
         self._first_arrival: float | None = None
         self._last_t = -np.inf  # newest processed iteration
+        self._teammate: EstimateMessage | None = None  # newest estimate of another instance of the team
+        self._join: EstimateMessage | None = None  # the one a late-joining instance started from
         self._publisher = None
 
-    def _make_filter(self):
+    def _make_filter(self, teammate: EstimateMessage | None = None):
+        """The filter from the priors of meta.json or, for an instance joining a running stream,
+        from ``teammate``'s estimate at its time (the priors' spread around its poses and target)."""
+        import dataclasses
+
         from occtrack.pfuclt.filter import PFUCLT
         from occtrack.pfuclt.runner import make_settings
 
         s = self.settings
+        meta, t0 = self.meta, s.t0
+        if teammate is not None:
+            poses = {r: tuple(float(v) for v in p) for r, p in zip(teammate.robot_ids, teammate.poses, strict=True)}
+            target = tuple(float(v) for v in teammate.target)
+            meta, t0 = dataclasses.replace(meta, initial_poses=poses, initial_object=target), teammate.t
         return PFUCLT(
-            self.meta,
+            meta,
             self.landmarks,
             make_settings(s.method, s.particles, **s.filter_options),
             np.random.default_rng(s.seed),
-            t0=s.t0,
+            t0=t0,
         )
 
     @property
@@ -153,6 +187,17 @@ class EstimatorService(ZenohService):
             self._session.declare_publisher(self._key(self.settings.robot, RobotLeaf.ESTIMATE), encoding=ENCODING)
         )
         self._keep(self._session.liveliness().declare_token(self._key(self.settings.robot, RobotLeaf.ALIVE)))
+        self._keep(self._session.declare_subscriber(self._key("*", RobotLeaf.ESTIMATE), self._on_teammate))
+
+    def _on_teammate(self, sample) -> None:
+        """Keep the newest estimate of another instance of the team (a late joiner starts from it)."""
+        try:
+            estimate = decode_estimate(sample.payload.to_bytes())
+        except Exception:  # not ours to answer: a teammate's problem
+            return
+        if estimate.robot != self.settings.robot and tuple(estimate.robot_ids) == self.robot_ids:
+            with self._lock:
+                self._teammate = estimate
 
     def _wake(self) -> None:
         with self._lock:
@@ -185,10 +230,15 @@ class EstimatorService(ZenohService):
                 raise SchemaError("out_of_range", f"observations: landmark {unknown[0]} is not in the map")
         now = time.monotonic()
         with self._lock:
+            if self._pending_count >= 2 * self.settings.max_pending:
+                self.stats.refused += 1
+                raise SchemaError(
+                    "busy", f"estimator: {self._pending_count} messages wait to be fused; this one is refused"
+                )
             self.stats.messages += 1
             if self._first_arrival is None:
                 self._first_arrival = now
-            self._advance(message)
+            self._order[message.robot].add(message.seq, message.t, now)
             self._heard[message.robot] = now
             if leaf == SYNC:
                 self._lock.notify()
@@ -198,35 +248,45 @@ class EstimatorService(ZenohService):
                 self.stats.late += 1
                 self.stats.last_late = (leaf, message.robot, message.t, self._last_t)
                 t = min(self._pending) if self._pending else np.nextafter(self._last_t, np.inf)
-            self._pending.setdefault(t, []).append((self._index[message.robot], leaf, message))
+            if t not in self._pending:
+                self._pending[t], self._arrived[t] = [], now
+            self._pending[t].append((self._index[message.robot], leaf, message))
+            self._pending_count += 1
             self._lock.notify()
-
-    def _advance(self, message) -> None:
-        """Move the robot's watermark: to ``t`` for a message without ``seq``; with ``seq``,
-        only over the messages whose predecessors have all arrived (the order across keys)."""
-        robot = message.robot
-        if message.seq is None:
-            self._watermark[robot] = max(self._watermark[robot], message.t)
-            return
-        if message.seq < self._next_seq[robot]:  # the robot restarted its counter
-            self._next_seq[robot] = message.seq
-            self._early[robot].clear()
-        early = self._early[robot]
-        early[message.seq] = message.t
-        while self._next_seq[robot] in early:
-            self._watermark[robot] = max(self._watermark[robot], early.pop(self._next_seq[robot]))
-            self._next_seq[robot] += 1
 
     # ------------------------------------------------------------------ worker
 
     def _ready(self, t: float, now: float) -> bool:
         for robot in self.robot_ids:
-            if self._watermark[robot] > t:
+            order = self._order[robot]
+            order.expire(now)
+            if order.watermark > t:
                 continue
             last = self._heard.get(robot, self._first_arrival)
             if now - last < self.settings.latency_s:
                 return False
         return True
+
+    def _awaiting_teammate(self, t: float, now: float) -> bool:
+        """Whether a first iteration that joins a running stream still waits (at most
+        ``join_wait_s`` from the first message) for an estimate of another instance to start from."""
+        s = self.settings
+        if self._join is not None or self.stats.iterations or t - s.t0 <= s.join_after_s:
+            return False
+        behind = self._teammate is None or self._teammate.t < t  # it would leave a gap in odometry
+        return behind and now - self._first_arrival < s.join_wait_s
+
+    def _start_joining(self, times: list[float]) -> list[float]:
+        """A joining instance starts from the newest teammate estimate: what it already holds
+        is dropped (counted in ``joined_skipped``); returns the time stamps still pending."""
+        self._join = self._teammate
+        self.stats.joined_from = self._join.robot
+        done = [u for u in times if u <= self._join.t]
+        for u in done:
+            self._pending_count -= len(self._pending.pop(u))
+            del self._arrived[u]
+        self.stats.joined_skipped += len(done)
+        return times[len(done) :]
 
     def _next_step(self, timeout_s: float):
         with self._lock:
@@ -234,16 +294,36 @@ class EstimatorService(ZenohService):
                 self._lock.wait(timeout_s)
             if self._stopping.is_set() or not self._pending:
                 return None
-            t = min(self._pending)
-            if not self._ready(t, time.monotonic()):
+            now = time.monotonic()
+            times = sorted(self._pending)
+            t = times[0]
+            if self._pending_count >= self.settings.max_pending:  # bounded: run the oldest now
+                self.stats.forced += 1
+            elif not self._ready(t, now) or self._awaiting_teammate(t, now):
                 self._lock.wait(min(timeout_s, 0.02))
                 return None
-            rows = self._pending.pop(t)
-            self._last_t = t
-            heard = tuple(
-                None if not np.isfinite(self._watermark[r]) else float(self._watermark[r]) for r in self.robot_ids
-            )
-            return t, rows, heard, self.stats.late
+            if self._join is None and not self.stats.iterations and self._teammate is not None:
+                if t - self.settings.t0 > self.settings.join_after_s:
+                    times = self._start_joining(times)
+                    if not times:
+                        return None
+                    t = times[0]
+            take = [t]
+            catch_up = self.settings.catch_up_s
+            if catch_up is not None and now - self._arrived[t] > catch_up:  # behind: merge what is ready
+                for later in times[1:]:
+                    if later - t > self.settings.merge_s or not self._ready(later, now):
+                        break
+                    take.append(later)
+            rows = merge_rows([self._pending.pop(u) for u in take])
+            for u in take:
+                del self._arrived[u]
+            self._pending_count -= sum(len(r) for r in rows[1])
+            self.stats.merged += len(take) - 1
+            self._last_t = take[-1]
+            marks = (self._order[r].watermark for r in self.robot_ids)
+            heard = tuple(float(m) if np.isfinite(m) else None for m in marks)
+            return take[-1], rows[0], heard, self.stats.late
 
     def _work(self, timeout_s: float) -> None:
         step = self._next_step(timeout_s)
@@ -253,6 +333,8 @@ class EstimatorService(ZenohService):
     def _iterate(self, t: float, rows: list, heard: tuple, late: int) -> None:
         from occtrack.pfuclt.filter import StepInput
 
+        if self._join is not None and not self.stats.iterations:  # joining: start where the team is
+            self.filter = self._make_filter(self._join)
         rows = sorted(rows, key=lambda row: row[0])  # team order, arrival order within a robot
         odometry = [(n, m.values) for n, kind, m in rows if kind == RobotLeaf.ODOM]
         lm = [(n, m) for n, kind, m in rows if kind == RobotLeaf.LANDMARKS and len(m.landmark_ids)]
@@ -285,7 +367,11 @@ class EstimatorService(ZenohService):
             heard,
         )
         self.stats.iterations += 1
-        self._publisher.put(estimate.encode())
+        try:
+            self._publisher.put(estimate.encode())
+        except Exception:
+            if not self._stopping.is_set():  # closing undeclares the publisher under the worker
+                raise
 
 
 def serve(

@@ -96,3 +96,23 @@ def example_config(name: str, certs, port: int, cert: str | None = None, wait: f
     path = certs.parent / f"{cert or 'default'}-{port}-{name}"
     path.write_text(text, encoding="utf-8")
     return ZenohSettings(config_file=path, connect_wait_s=wait)
+
+
+@contextlib.contextmanager
+def running_router(endpoint: str | None = None) -> Iterator[str]:
+    """A Zenoh session in router mode on a free loopback port (the hub); yields its endpoint."""
+    from server.config import open_session
+
+    endpoint = endpoint or loopback_endpoint()
+    session = open_session(service_settings(None, [endpoint], mode="router"))
+    try:
+        yield endpoint
+    finally:
+        session.close()
+
+
+def hub_client(endpoint: str):
+    """Settings of a client-mode session of the hub at ``endpoint`` (what services use behind a router)."""
+    from server.config import ZenohSettings
+
+    return ZenohSettings(mode="client", listen=(), connect=(endpoint,), connect_wait_s=5.0)

@@ -26,7 +26,9 @@ def dataset():
 @contextlib.contextmanager
 def estimator(ds, robot, seed=0, latency_s=5.0):
     endpoint = loopback_endpoint()
-    settings = EstimatorSettings(team="est", robot=robot, particles=PARTICLES, seed=seed, latency_s=latency_s)
+    settings = EstimatorSettings(
+        team="est", robot=robot, particles=PARTICLES, seed=seed, latency_s=latency_s, catch_up_s=None
+    )
     with EstimatorService(service_settings(None, [endpoint]), settings, ds.meta, ds.landmark_xy()) as service:
         yield service, endpoint
 
