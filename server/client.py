@@ -93,6 +93,7 @@ class PlannerClient:
         prefix: str = DEFAULT_PREFIX,
         connect_timeout: float = 5.0,
         on_status=None,
+        release_on_close: bool = True,
     ) -> None:
         if not is_team_name(team):
             raise ValueError(f"team: {team!r} must be letters, digits, '_', '.', '-' (at most 64, no '/')")
@@ -104,6 +105,7 @@ class PlannerClient:
             config = client_settings(list(config) if not isinstance(config, str) else config, connect_timeout)
         self.team = team
         self.prefix = prefix
+        self.release_on_close = release_on_close
         self.plan_key = self.key(TeamLeaf.PLAN)
         self._session = open_session(config)
         self._streams: list[BeliefStream] = []
@@ -168,9 +170,32 @@ class PlannerClient:
         """Whether a service was seen and is gone now (not yet recovered)."""
         return self._lost_at is not None
 
+    def release(self, timeout: float = 1.0) -> bool:
+        """Ask the service to forget this team now (its planner, warm start, measurement-mode
+        belief and token; the next message opens it afresh). Whether a service had it; raises
+        :class:`ServiceTimeout` when no service answers within ``timeout`` s."""
+        import json
+
+        answers = []
+        for reply in self._session.get(self.key(TeamLeaf.RELEASE), timeout=timeout):
+            if reply.ok is None:
+                error = decode_error_reply(reply.err.payload.to_bytes())
+                raise ServiceError(error.error, error.message)
+            answers.append(bool(json.loads(reply.ok.payload.to_bytes()).get("released")))
+        if answers:
+            return any(answers)  # with several instances, whichever had it
+        raise ServiceTimeout(f"{self.key(TeamLeaf.RELEASE)}: no planner service answered within {timeout:g} s")
+
     def close(self) -> None:
+        """Close the streams and the session; with ``release_on_close`` (the default) first
+        release the team (a query waiting at most 1 s, skipped when no service is there)."""
         for stream in list(self._streams):
             stream.close()
+        if self.release_on_close and not self._session.is_closed() and self._querier.matching_status.matching:
+            try:
+                self.release(timeout=1.0)
+            except Exception as exc:  # closing goes on whatever the service says
+                log.debug("release on close: %s", exc)
         if self._listener is not None:
             try:
                 self._listener.undeclare()

@@ -39,7 +39,21 @@ def register(subparsers) -> None:
         metavar="N",
         help="refuse requests larger than N bytes (default 1048576)",
     )
-    planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
+    planner.add_argument(
+        "--max-teams",
+        type=int,
+        default=64,
+        metavar="N",
+        help="teams served at once (default 64); a new team beyond evicts the least recently used team idle for "
+        "--evict-idle seconds, else gets busy",
+    )
+    planner.add_argument(
+        "--evict-idle",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="a team idle for S seconds may be evicted to make room for a new one (default 10)",
+    )
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
@@ -276,6 +290,7 @@ def run_planner(args: argparse.Namespace) -> int:
         idle_release_s=args.idle_release,
         max_payload_bytes=args.max_payload_bytes or DEFAULT_MAX_PAYLOAD_BYTES,
         max_teams=args.max_teams,
+        evict_idle_s=args.evict_idle,
         seed=args.seed,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)

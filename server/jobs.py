@@ -3,7 +3,9 @@
 * queries (``plan``): FIFO, at most ``max_queries``; beyond, ``busy``;
 * beliefs (``belief`` stream): only the latest unplanned belief of each team (latest wins);
 * measurement messages (measurement mode): a FIFO per team, at most ``max_measurements``
-  each; every message is fused, so none is dropped silently (beyond the limit, ``busy``).
+  each; every message is fused, so none is dropped silently (beyond the limit, ``busy``);
+* releases (``release`` put or query): one per team, taken before anything else; taking one
+  drops the team's pending belief and measurements (sent before the release).
 
 Zenoh callbacks put, the worker takes with :meth:`JobQueues.next`, which turns between the
 three kinds so that none starves the others; teams are served oldest first.
@@ -26,6 +28,7 @@ class JobKind(StrEnum):
     QUERY = "query"  # answered by a reply to the query
     BELIEF = "belief"  # answered on cmd (errors on error)
     MEASUREMENTS = "measurements"  # fused, answered on estimate and cmd
+    RELEASE = "release"  # the team is forgotten (a query is answered)
 
 
 #: The order :meth:`JobQueues.next` turns through.
@@ -53,6 +56,7 @@ class JobQueues:
         self._queries: collections.deque[Job] = collections.deque()
         self._beliefs: dict[str, Job] = {}  # latest unplanned belief per team, oldest team first
         self._measurements: dict[str, collections.deque[Job]] = {}  # FIFO per team, oldest team first
+        self._releases: dict[str, list[Job]] = {}  # per team, answered together
         self._cond = threading.Condition()
         self._closed = False
         self._turn = 0
@@ -85,14 +89,32 @@ class JobQueues:
             queue.append(job)
             self._cond.notify()
 
-    def next(self, timeout_s: float) -> Job | list[Job] | None:
-        """A query, a belief, or every queued measurement message of one team (a list, in
-        arrival order); ``None`` after ``timeout_s`` s without work or once closed."""
+    def put_release(self, job: Job) -> None:
+        """Queue a release of ``job.team`` (with the team's other waiting releases)."""
         with self._cond:
-            if not self._queries and not self._beliefs and not self._measurements and not self._closed:
+            if self._closed:
+                raise SchemaError("shutting_down", "the planner service is stopping")
+            waiting = self._releases.setdefault(job.team, [])
+            if len(waiting) >= self.max_queries:
+                raise SchemaError("busy", f"release: {len(waiting)} releases of team {job.team} are waiting")
+            waiting.append(job)
+            self._cond.notify()
+
+    def next(self, timeout_s: float) -> Job | list[Job] | None:
+        """A query, a belief, every queued measurement message of one team (a list, in arrival
+        order) or every queued release of one team (a list, taken first); ``None`` after
+        ``timeout_s`` s without work or once closed."""
+        with self._cond:
+            idle = not self._queries and not self._beliefs and not self._measurements and not self._releases
+            if idle and not self._closed:
                 self._cond.wait(timeout_s)
             if self._closed:
                 return None
+            if self._releases:
+                jobs = self._releases.pop(next(iter(self._releases)))
+                self._beliefs.pop(jobs[0].team, None)
+                self._measurements.pop(jobs[0].team, None)
+                return jobs
             self._turn = (self._turn + 1) % len(TURNS)
             for i in range(len(TURNS)):
                 kind = TURNS[(self._turn + i) % len(TURNS)]
@@ -114,6 +136,8 @@ class JobQueues:
         """Empty every queue; the queries that were waiting (they still need an answer)."""
         with self._cond:
             leftover, self._queries = list(self._queries), collections.deque()
+            leftover += [job for jobs in self._releases.values() for job in jobs if job.query is not None]
+            self._releases.clear()
             self._beliefs.clear()
             self._measurements.clear()
             return leftover

@@ -28,6 +28,7 @@ class TeamLeaf(StrEnum):
     ESTIMATE = "estimate"
     ERROR = "error"
     ALIVE = "alive/planner"  # liveliness token while the team is served
+    RELEASE = "release"  # client -> service (put or query): forget the team now
 
 
 class RobotLeaf(StrEnum):

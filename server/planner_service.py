@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -36,17 +35,15 @@ from server.config import ZenohSettings
 from server.deadline import planning_budget_ms
 from server.jobs import Job, JobKind, JobQueues
 from server.keys import (
-    DEFAULT_PREFIX,
     PREFIX_PATTERN,
     TEAM_PATTERN,
     TeamLeaf,
     every_team_key,
-    is_prefix,
     team_key,
     team_of,
 )
+from server.planner_settings import ServiceSettings, ServiceStats
 from server.schema import (
-    DEFAULT_MAX_PAYLOAD_BYTES,
     ENCODING,
     PlanReply,
     PlanRequest,
@@ -54,7 +51,7 @@ from server.schema import (
     check_encoding,
     decode_plan_request,
 )
-from server.service_base import ErrorCounts, ZenohService, quietly
+from server.service_base import ZenohService, quietly
 from server.team_cache import TeamCache, default_method
 
 log = logging.getLogger("occtrack.server.planner")
@@ -72,47 +69,6 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class ServiceSettings:
-    """Behaviour of the planning service (times in s, sizes in bytes)."""
-
-    prefix: str = DEFAULT_PREFIX
-    idle_release_s: float = 300.0  # s without traffic before a team's planner and token go
-    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # bytes; larger requests get too_large
-    max_teams: int = 64  # teams served at once; a new team beyond gets busy
-    max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
-    max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
-    seed: int = 0  # seed of the random generator handed to each team's planner
-
-    def __post_init__(self) -> None:
-        from occtrack.errors import InputError
-
-        if not is_prefix(self.prefix):
-            raise InputError(
-                f"--prefix: {self.prefix!r} must be key chunks of letters, digits, '_', '.', '-' separated by '/'"
-            )
-        if not self.idle_release_s > 0:
-            raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
-        for name in ("max_payload_bytes", "max_teams", "max_queued_queries", "max_queued_measurements"):
-            if getattr(self, name) < 1:
-                raise InputError(f"{name}: must be >= 1, got {getattr(self, name)}")
-
-
-@dataclass
-class ServiceStats(ErrorCounts):
-    """Counters, read by tests and printed at shutdown (``errors``: by code)."""
-
-    queries: int = 0
-    replies: int = 0
-    beliefs: int = 0
-    beliefs_dropped: int = 0
-    cmds: int = 0
-    teams_released: int = 0
-    measurements: int = 0  # measurement messages received
-    measurements_fused: int = 0
-    estimates: int = 0
-
-
 class PlannerService(ZenohService):
     """One Zenoh session serving any number of teams. Use as a context manager."""
 
@@ -125,7 +81,14 @@ class PlannerService(ZenohService):
         super().__init__(zenoh_settings, ServiceStats())
         self.settings = settings
         self._jobs = JobQueues(settings.max_queued_queries, settings.max_queued_measurements)
-        self._teams = TeamCache(self._open_team, self.stats, settings.max_teams, settings.idle_release_s, settings.seed)
+        self._teams = TeamCache(
+            self._open_team,
+            self.stats,
+            settings.max_teams,
+            settings.idle_release_s,
+            settings.seed,
+            settings.evict_idle_s,
+        )
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -142,6 +105,9 @@ class PlannerService(ZenohService):
         self._keep(session.declare_queryable(every_team_key(prefix, TeamLeaf.PLAN), self._on_query))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.BELIEF), self._on_belief))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.MEASUREMENTS), self._on_measurements))
+        release = every_team_key(prefix, TeamLeaf.RELEASE)
+        self._keep(session.declare_subscriber(release, lambda sample: self._on_release(sample.key_expr, None)))
+        self._keep(session.declare_queryable(release, lambda query: self._on_release(query.key_expr, query)))
 
     def _wake(self) -> None:
         self._jobs.close()
@@ -219,11 +185,27 @@ class PlannerService(ZenohService):
         except Exception:
             log.exception("measurements callback failed")
 
+    def _on_release(self, key_expr, query) -> None:
+        """A ``release`` put (``query`` None) or query: the worker forgets the team."""
+        try:
+            team = team_of(self.settings.prefix, str(key_expr), TeamLeaf.RELEASE)
+            self.stats.releases += 1
+            self._jobs.put_release(Job(JobKind.RELEASE, team, b"", time.monotonic(), query=query))
+        except SchemaError as exc:
+            if query is not None:
+                self._reply_error(query, exc)
+            else:
+                self.stats.count_error(exc.code)
+        except Exception:
+            log.exception("release callback failed")
+
     # ------------------------------------------------------------------ worker thread
 
     def _work(self, timeout_s: float) -> None:
         job = self._jobs.next(timeout_s)
-        if isinstance(job, list):
+        if isinstance(job, list) and job[0].kind is JobKind.RELEASE:
+            self._handle_release(job)
+        elif isinstance(job, list):
             self._handle_measurements(job)
         elif job is not None:
             self._handle(job)
@@ -254,6 +236,24 @@ class PlannerService(ZenohService):
             self._put_cmd(job.team, reply)
         else:
             self._publish_error(self._key(job.team, TeamLeaf.ERROR), error)
+
+    def _handle_release(self, jobs: list[Job]) -> None:
+        """Release the team (if served) and answer the release queries."""
+        import json
+
+        name = jobs[0].team
+        team = self._teams.get(name)
+        if team is not None:
+            self._teams.release(team)
+        answer = json.dumps({"version": 1, "team": name, "released": team is not None}).encode()
+        for job in jobs:
+            if job.query is not None:
+                try:
+                    job.query.reply(self._key(name, TeamLeaf.RELEASE), answer, encoding=ENCODING)
+                except Exception:
+                    log.warning("could not answer the release of team %s", name)
+                finally:
+                    quietly(job.query.drop)
 
     def _handle_measurements(self, jobs: list[Job]) -> None:
         """Fuse every message of one team in order, publish the belief after each, then plan

@@ -1,11 +1,12 @@
 """The planning service's teams: one planner instance per team, kept between requests.
 
 A team is opened on its first message (its liveliness token and ``cmd`` publisher are
-declared then), at most ``max_teams`` at once (beyond, ``busy``). Its planner is kept for the
+declared then), at most ``max_teams`` at once: a new team beyond takes the place of the least
+recently used team idle for ``evict_idle_s`` (evicted, counted), else it gets ``busy``. Its planner is kept for the
 warm start and rebuilt when the method, the team size or the scenario changes, or on a
 request's ``reset``. A team is released, with its token and publishers, after
-``idle_release_s`` without traffic or when the service closes; releases are counted on the
-service's stats.
+``idle_release_s`` without traffic, on a client's ``release``, when evicted, or when the
+service closes; releases (and evictions) are counted on the service's stats.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class Team:
 
 class ReleaseCounter(Protocol):
     teams_released: int
+    teams_evicted: int
 
 
 #: Declares a new team's Zenoh entities: ``name -> (liveliness token, cmd publisher)``.
@@ -65,12 +67,19 @@ class TeamCache(Mapping[str, Team]):
     """The served teams by name (a read-only mapping); opening and releasing are thread-safe."""
 
     def __init__(
-        self, open_team: OpenTeam, stats: ReleaseCounter, max_teams: int, idle_release_s: float, seed: int
+        self,
+        open_team: OpenTeam,
+        stats: ReleaseCounter,
+        max_teams: int,
+        idle_release_s: float,
+        seed: int,
+        evict_idle_s: float = 10.0,
     ) -> None:
         self._open_team = open_team
         self._stats = stats
         self.max_teams = max_teams
         self.idle_release_s = idle_release_s
+        self.evict_idle_s = evict_idle_s
         self.seed = seed
         self._teams: dict[str, Team] = {}
         self._lock = threading.Lock()
@@ -98,13 +107,28 @@ class TeamCache(Mapping[str, Team]):
             team.last_used = time.monotonic()
             return team
         if len(self._teams) >= self.max_teams:
-            raise SchemaError("busy", f"team: the service already serves {len(self._teams)} teams (max_teams)")
+            self._evict_one(name)
         token, cmd = self._open_team(name)
         team = Team(name, token, cmd, self._rng(name), time.monotonic())
         with self._lock:
             self._teams[name] = team
         log.info("serving team %s", name)
         return team
+
+    def _evict_one(self, name: str) -> None:
+        """Release the least recently used team idle for ``evict_idle_s`` to make room for
+        ``name``; ``busy`` if every team was used more recently."""
+        oldest = min(self._teams.values(), key=lambda team: team.last_used)
+        idle_s = time.monotonic() - oldest.last_used
+        if idle_s < self.evict_idle_s:
+            raise SchemaError(
+                "busy",
+                f"team: the service already serves {len(self._teams)} teams (max_teams), the least recently used "
+                f"one {idle_s:.1f} s ago (evicted after {self.evict_idle_s:g} s idle)",
+            )
+        log.info("evicting team %s (idle %.1f s) for team %s", oldest.name, idle_s, name)
+        self.release(oldest)
+        self._stats.teams_evicted += 1
 
     def planner_for(self, team: Team, request: PlanRequest):
         """The team's planner for ``request``: the kept one if built from the same method and

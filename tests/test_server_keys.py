@@ -25,7 +25,7 @@ def test_team_keys_are_the_documented_strings():
     assert team_key("a/b", "t", TeamLeaf.ALIVE) == "a/b/t/alive/planner"
     assert every_team_key("occtrack", TeamLeaf.MEASUREMENTS) == "occtrack/*/measurements"
     leaves = {leaf.value for leaf in TeamLeaf}
-    assert leaves == {"plan", "belief", "measurements", "cmd", "estimate", "error", "alive/planner"}
+    assert leaves == {"plan", "belief", "measurements", "cmd", "estimate", "error", "alive/planner", "release"}
 
 
 def test_robot_keys_are_the_documented_strings():
@@ -64,7 +64,7 @@ def test_enum_choices_keep_their_wire_strings():
     for choice in (*TeamLeaf, *RobotLeaf, *JobKind):
         assert str(choice) == f"{choice}" == choice.value
         assert json.dumps({"k": choice}) == json.dumps({"k": choice.value})
-    assert [kind.value for kind in JobKind] == ["query", "belief", "measurements"]
+    assert [kind.value for kind in JobKind] == ["query", "belief", "measurements", "release"]
 
 
 def test_error_code_type_lists_every_error_code():

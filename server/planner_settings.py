@@ -1,0 +1,55 @@
+"""The planning service's settings (``occtrack serve planner`` options) and its counters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from server.keys import DEFAULT_PREFIX, is_prefix
+from server.schema import DEFAULT_MAX_PAYLOAD_BYTES
+from server.service_base import ErrorCounts
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """Behaviour of the planning service (times in s, sizes in bytes)."""
+
+    prefix: str = DEFAULT_PREFIX
+    idle_release_s: float = 300.0  # s without traffic before a team's planner and token go
+    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # bytes; larger requests get too_large
+    max_teams: int = 64  # teams served at once; a new team beyond evicts an idle one, else gets busy
+    evict_idle_s: float = 10.0  # s without traffic after which a team may be evicted for a new one
+    max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
+    max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
+    seed: int = 0  # seed of the random generator handed to each team's planner
+
+    def __post_init__(self) -> None:
+        from occtrack.errors import InputError
+
+        if not is_prefix(self.prefix):
+            raise InputError(
+                f"--prefix: {self.prefix!r} must be key chunks of letters, digits, '_', '.', '-' separated by '/'"
+            )
+        if not self.idle_release_s > 0:
+            raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
+        if not self.evict_idle_s >= 0:
+            raise InputError(f"--evict-idle: must be >= 0 s, got {self.evict_idle_s}")
+        for name in ("max_payload_bytes", "max_teams", "max_queued_queries", "max_queued_measurements"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name}: must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass
+class ServiceStats(ErrorCounts):
+    """Counters, read by tests and printed at shutdown (``errors``: by code)."""
+
+    queries: int = 0
+    replies: int = 0
+    beliefs: int = 0
+    beliefs_dropped: int = 0
+    cmds: int = 0
+    teams_released: int = 0
+    teams_evicted: int = 0  # released to make room for a new team (also counted in teams_released)
+    releases: int = 0  # release messages and queries received
+    measurements: int = 0  # measurement messages received
+    measurements_fused: int = 0
+    estimates: int = 0
