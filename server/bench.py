@@ -9,6 +9,8 @@ Zenoh query over TCP loopback, the service's queue and worker thread, and the re
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import threading
 import time
@@ -22,12 +24,32 @@ def _percentiles(values_ms: list[float]) -> dict[str, float]:
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "mean_ms": float(a.mean())}
 
 
-def _requests(count: int, method: str):
+def _requests(count: int, method: str, deadline_ms: float | None = None):
     from server.schema import PlanRequest
     from server.testing import sample_belief
 
     beliefs = [sample_belief(3, seed) for seed in range(min(count, 50))]
-    return [PlanRequest.from_belief(*beliefs[i % len(beliefs)], t=0.1 * i, method=method) for i in range(count)]
+    return [
+        PlanRequest.from_belief(*beliefs[i % len(beliefs)], t=0.1 * i, method=method, deadline_ms=deadline_ms)
+        for i in range(count)
+    ]
+
+
+def lateness(outcomes: list[tuple[str, float]], deadline_ms: float) -> dict:
+    """How the replies of requests with ``deadline_ms`` kept it: per outcome (``ok`` or an error
+    code) the count, how many arrived after the deadline, and percentiles of the lateness
+    (round trip minus deadline, ms; negative: in time)."""
+    out: dict = {"deadline_ms": deadline_ms}
+    for outcome in sorted({o for o, _ in outcomes}):
+        late = np.asarray([ms - deadline_ms for o, ms in outcomes if o == outcome])
+        out[outcome] = {
+            "replies": int(late.size),
+            "after_deadline": int((late > 0).sum()),
+            "lateness_ms_median": float(np.median(late)),
+            "lateness_ms_p99": float(np.percentile(late, 99)),
+            "lateness_ms_max": float(late.max()),
+        }
+    return out
 
 
 def round_trip(method: str, count: int) -> dict:
@@ -62,29 +84,82 @@ def round_trip(method: str, count: int) -> dict:
     return result
 
 
-def throughput(method: str, teams: int, seconds: float) -> dict:
-    """Plan replies per second with ``teams`` clients (one team each) querying back to back."""
-    from server.client import PlannerClient
+@contextlib.contextmanager
+def service_process(max_teams: int, extra: tuple[str, ...] = ()):
+    """``occtrack serve planner`` in a child process on a free loopback port (so that the
+    clients here do not share its interpreter lock); yields its endpoint, stops it with SIGTERM."""
+    import os
+    import subprocess
+    import sys
+
+    from server.testing import loopback_endpoint, reap
+
+    endpoint = loopback_endpoint()
+    command = [
+        sys.executable,
+        "-m",
+        "occtrack",
+        "serve",
+        "planner",
+        "--listen",
+        endpoint,
+        "--max-teams",
+        str(max_teams),
+    ]
+    child = subprocess.Popen(
+        [*command, *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=dict(os.environ)
+    )
+    try:
+        line = child.stdout.readline()
+        if "occtrack planner service" not in line:
+            raise RuntimeError(f"the planner service did not start: {line.strip()!r}")
+        yield endpoint
+    finally:
+        if child.poll() is None:
+            child.terminate()
+            try:
+                child.wait(timeout=20.0)
+            except subprocess.TimeoutExpired:
+                pass
+        reap(child)
+
+
+def throughput(
+    method: str, teams: int, seconds: float, deadline_ms: float | None = None, in_process: bool = True
+) -> dict:
+    """Plan replies per second with ``teams`` clients (one team each) querying back to back;
+    with ``deadline_ms``, every request carries it and :func:`lateness` says how it was kept."""
+    from server.client import PlannerClient, ServiceError
     from server.planner_service import ServiceSettings
     from server.testing import running_service
 
-    requests = _requests(20, method)
+    requests = _requests(20, method, deadline_ms)
     counts = [0] * teams
     latencies: list[list[float]] = [[] for _ in range(teams)]
+    outcomes: list[tuple[str, float]] = []
     failures: list[str] = []
     start = threading.Barrier(teams + 1, timeout=30.0)
 
     def worker(k: int, endpoint: str, stop_at: list[float]) -> None:
         try:
             with PlannerClient(f"team{k}", endpoint) as client:
-                client.plan(requests[0], timeout=30.0)
+                client.plan(dataclasses.replace(requests[0], deadline_ms=None), timeout=30.0)  # builds the planner
                 start.wait()
                 i = 0
                 while time.monotonic() < stop_at[0]:
                     started = time.perf_counter()
-                    client.plan(requests[i % len(requests)], timeout=30.0)
-                    latencies[k].append((time.perf_counter() - started) * 1e3)
-                    counts[k] += 1
+                    try:
+                        client.plan(requests[i % len(requests)], timeout=30.0)
+                        outcome = "ok"
+                    except ServiceError as exc:
+                        if deadline_ms is None:
+                            raise
+                        outcome = exc.code
+                    elapsed_ms = (time.perf_counter() - started) * 1e3
+                    outcomes.append((outcome, elapsed_ms))
+                    if outcome == "ok":
+                        latencies[k].append(elapsed_ms)
+                        counts[k] += 1
                     i += 1
         except Exception as exc:  # reported, never hangs the benchmark
             failures.append(f"team{k}: {type(exc).__name__}: {exc}")
@@ -93,7 +168,12 @@ def throughput(method: str, teams: int, seconds: float) -> dict:
             except Exception:
                 pass
 
-    with running_service(ServiceSettings(max_teams=max(64, teams))) as (service, endpoint):
+    service = None
+    with contextlib.ExitStack() as stack:
+        if in_process:
+            service, endpoint = stack.enter_context(running_service(ServiceSettings(max_teams=max(64, teams))))
+        else:
+            endpoint = stack.enter_context(service_process(max(64, teams)))
         stop_at = [float("inf")]
         threads = [threading.Thread(target=worker, args=(k, endpoint, stop_at), daemon=True) for k in range(teams)]
         for thread in threads:
@@ -109,7 +189,11 @@ def throughput(method: str, teams: int, seconds: float) -> dict:
         elapsed = time.monotonic() - began
     total = sum(counts)
     flat = [x for per in latencies for x in per] or [float("nan")]
-    return {
+    extra = {} if deadline_ms is None else {"deadline": lateness(outcomes, deadline_ms)}
+    if deadline_ms is not None and service is not None:  # the same, measured where the answers leave
+        sent = [(outcome, ms + deadline_ms) for outcome, ms in service.stats.lateness_ms]
+        extra["deadline_at_service"] = lateness(sent, deadline_ms)
+    return extra | {
         "method": method,
         "teams": teams,
         "seconds": elapsed,
@@ -123,7 +207,13 @@ def throughput(method: str, teams: int, seconds: float) -> dict:
 
 
 def bench_service(
-    method: str = "chain", requests: int = 500, teams: int = 10, seconds: float = 3.0, json_path: Path | None = None
+    method: str = "chain",
+    requests: int = 500,
+    teams: int = 10,
+    seconds: float = 3.0,
+    json_path: Path | None = None,
+    deadline_ms: float | None = None,
+    in_process: bool = True,
 ) -> dict:
     rt = round_trip(method, requests)
     print(
@@ -138,14 +228,26 @@ def bench_service(
         flush=True,
     )
     print(f"overhead at the median: {rt['overhead_median_ms']:.3f} ms (goal: under 2 ms)", flush=True)
-    tp = throughput(method, teams, seconds)
+    tp = throughput(method, teams, seconds, deadline_ms, in_process)
+    where = "in this process" if in_process else "in a child process"
     print(
-        f"throughput with {teams} teams at once: {tp['replies_per_s']:.0f} replies/s over {tp['seconds']:.1f} s "
+        f"throughput with {teams} teams at once (service {where}): {tp['replies_per_s']:.0f} replies/s over "
+        f"{tp['seconds']:.1f} s "
         f"(per team {tp['per_team_min']}-{tp['per_team_max']} replies; round trip median "
         f"{tp['latency']['median_ms']:.2f} ms, "
         f"p99 {tp['latency']['p99_ms']:.2f} ms)",
         flush=True,
     )
+    rows = [("client", tp.get("deadline", {})), ("service", tp.get("deadline_at_service", {}))]
+    for where, (outcome, row) in ((w, item) for w, table in rows for item in table.items()):
+        if outcome != "deadline_ms":
+            print(
+                f"  deadline {deadline_ms:g} ms at the {where}, {outcome}: {row['replies']} replies, "
+                f"{row['after_deadline']} after "
+                f"the deadline; lateness median {row['lateness_ms_median']:.2f} ms, "
+                f"p99 {row['lateness_ms_p99']:.2f} ms, max {row['lateness_ms_max']:.2f} ms",
+                flush=True,
+            )
     for failure in tp["failures"]:
         print(f"  failure: {failure}", flush=True)
     result = {"round_trip": rt, "throughput": tp}

@@ -218,13 +218,30 @@ def _register_bench(subparsers) -> None:
     b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
     b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
     b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
+    b.add_argument(
+        "--deadline-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="every throughput request carries deadline_ms MS; prints how replies kept it (lateness per outcome)",
+    )
+    b.add_argument(
+        "--service-process",
+        action="store_true",
+        help="run the throughput's service as `occtrack serve planner` in a child process (default: in this process)",
+    )
     b.set_defaults(handler=run_bench_service)
 
 
 def run_bench_service(args: argparse.Namespace) -> int:
+    from occtrack.errors import InputError
     from server.bench import bench_service
 
-    bench_service(args.method, args.requests, args.teams, args.seconds, args.json)
+    if args.deadline_ms is not None and not args.deadline_ms > 0:
+        raise InputError(f"--deadline-ms: must be > 0 ms, got {args.deadline_ms:g}")
+    bench_service(
+        args.method, args.requests, args.teams, args.seconds, args.json, args.deadline_ms, not args.service_process
+    )
     return 0
 
 

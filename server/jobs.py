@@ -45,6 +45,7 @@ class Job:
     received: float
     query: Any = None  # the Zenoh query to answer (QUERY only)
     encoding: Any = None  # the sample's Zenoh encoding (BELIEF, MEASUREMENTS)
+    answer: Any = None  # server.deadline.ReplyOnce of a query with a deadline: who answers it
 
 
 class JobQueues:

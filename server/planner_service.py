@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from server.config import ZenohSettings
-from server.deadline import planning_budget_ms
+from server.deadline import DeadlineWatch, ReplyOnce, peek_deadline_ms, planning_budget_ms
 from server.jobs import Job, JobKind, JobQueues
 from server.keys import (
     PREFIX_PATTERN,
@@ -42,6 +42,7 @@ from server.keys import (
     team_key,
     team_of,
 )
+from server.measurement_mode import MeasurementMode
 from server.planner_settings import ServiceSettings, ServiceStats
 from server.schema import (
     ENCODING,
@@ -69,7 +70,7 @@ __all__ = [
 ]
 
 
-class PlannerService(ZenohService):
+class PlannerService(MeasurementMode, ZenohService):
     """One Zenoh session serving any number of teams. Use as a context manager."""
 
     worker_name = "occtrack-planner-worker"
@@ -89,11 +90,17 @@ class PlannerService(ZenohService):
             settings.seed,
             settings.evict_idle_s,
         )
+        self._watch = DeadlineWatch(self._answer_at_deadline)
 
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> PlannerService:
-        super().start()
+        self._watch.start()
+        try:
+            super().start()
+        except BaseException:
+            self._watch.close()
+            raise
         log.info("planner service on %s (zid %s)", self.settings.prefix, self._session.zid())
         return self
 
@@ -113,9 +120,11 @@ class PlannerService(ZenohService):
         self._jobs.close()
 
     def _drain(self) -> None:
+        self._watch.close()
         for job in self._jobs.drain():
             stopped = SchemaError("shutting_down", "the planner service stopped before planning this request")
-            self._reply_error(job.query, stopped)
+            if job.answer is None or job.answer.claim():
+                self._reply_error(job.query, stopped)
         self._teams.release_all()
 
     def _open_team(self, name: str) -> tuple[Any, Any]:
@@ -152,7 +161,13 @@ class PlannerService(ZenohService):
                     "too_large",
                     f"payload: {len(payload)} bytes is over the limit of {self.settings.max_payload_bytes} bytes",
                 )
-            self._jobs.put_query(Job(JobKind.QUERY, team, payload, time.monotonic(), query=query))
+            received = time.monotonic()
+            deadline_ms = peek_deadline_ms(payload)
+            answer = None if deadline_ms is None else ReplyOnce()
+            job = Job(JobKind.QUERY, team, payload, received, query=query, answer=answer)
+            self._jobs.put_query(job)
+            if answer is not None:  # answered at the deadline if nothing was sent by then
+                self._watch.watch(received + (deadline_ms - self.settings.deadline_margin_ms / 2) / 1e3, job)
         except SchemaError as exc:
             self._reply_error(query, exc)
         except Exception as exc:  # never let a callback die silently
@@ -211,7 +226,29 @@ class PlannerService(ZenohService):
             self._handle(job)
         self._teams.release_idle()
 
+    def _answer_at_deadline(self, job: Job) -> None:
+        """The watch's answer to a query whose deadline came first (see :mod:`server.deadline`)."""
+        started = job.answer.started
+        where = (
+            "waiting in the queue" if started is None else f"planning ({(started - job.received) * 1e3:.1f} ms queued)"
+        )
+        deadline_ms = peek_deadline_ms(job.payload)
+        self.stats.deadline_replies += 1
+        message = f"deadline_ms: {deadline_ms:g} ms came while the request was {where}"
+        self._reply_error(job.query, SchemaError("deadline_exceeded", message))
+        self._note_lateness(job, "deadline_exceeded", deadline_ms)
+
+    def _note_lateness(self, job: Job, outcome: str, deadline_ms: float | None = None) -> None:
+        deadline_ms = peek_deadline_ms(job.payload) if deadline_ms is None else deadline_ms
+        late_ms = (time.monotonic() - job.received) * 1e3 - deadline_ms
+        self.stats.lateness_ms.append((outcome, late_ms))
+
     def _handle(self, job: Job) -> None:
+        if job.answer is not None:
+            if job.answer.answered:  # its deadline came while it waited: not planned at all
+                self.stats.late_plans_dropped += 1
+                return
+            job.answer.started = time.monotonic()
         try:
             if job.kind is JobKind.BELIEF:
                 check_encoding(job.encoding)
@@ -224,6 +261,9 @@ class PlannerService(ZenohService):
         else:
             error = None
         if job.kind is JobKind.QUERY:
+            if job.answer is not None and not job.answer.claim():  # the watch answered at the deadline
+                self.stats.late_plans_dropped += 1
+                return
             if error is None:
                 try:
                     job.query.reply(self._key(job.team, TeamLeaf.PLAN), reply.encode(), encoding=ENCODING)
@@ -232,6 +272,8 @@ class PlannerService(ZenohService):
                     quietly(job.query.drop)
             else:
                 self._reply_error(job.query, error)
+            if job.answer is not None:
+                self._note_lateness(job, "ok" if error is None else error.code)
         elif error is None:
             self._put_cmd(job.team, reply)
         else:
@@ -255,61 +297,11 @@ class PlannerService(ZenohService):
                 finally:
                     quietly(job.query.drop)
 
-    def _handle_measurements(self, jobs: list[Job]) -> None:
-        """Fuse every message of one team in order, publish the belief after each, then plan
-        once on the final belief with the last good message's options and publish ``cmd``."""
-        from server.measurements import TeamEstimator, decode_measurements
-        from solvers import PLANNERS
-
-        name = jobs[0].team
-        last = None
-        for job in jobs:
-            try:
-                check_encoding(job.encoding)
-                message = decode_measurements(job.payload, self.settings.max_payload_bytes, methods=PLANNERS)
-                team = self._teams.team(name)
-                if team.estimator is None:
-                    team.estimator = TeamEstimator()
-                belief = team.estimator.fuse(message)
-                self.stats.measurements_fused += 1
-                if team.estimate is None:
-                    team.estimate = self._session.declare_publisher(
-                        self._key(name, TeamLeaf.ESTIMATE), encoding=ENCODING
-                    )
-                team.estimate.put(belief.encode())
-                self.stats.estimates += 1
-                last = (message, belief, job.received)
-            except Exception as exc:
-                self._measurement_error(name, exc)
-        if last is None:
-            return
-        message, belief, received = last
-        try:
-            request = PlanRequest(
-                belief.t,
-                belief.quads,
-                belief.target,
-                belief.cov,
-                message.horizon,
-                message.deadline_ms,
-                message.method,
-                message.scenario,
-            )
-            self._put_cmd(name, self.plan_request(name, request, received))
-        except Exception as exc:
-            self._measurement_error(name, exc)
-
     def _put_cmd(self, name: str, reply: PlanReply) -> None:
         team = self._teams.get(name)
         if team is not None:  # gone if a close that stopped waiting for the worker released it
             team.cmd.put(reply.encode())
             self.stats.cmds += 1
-
-    def _measurement_error(self, team: str, exc: Exception) -> None:
-        if not isinstance(exc, SchemaError):
-            log.exception("measurement mode failed", exc_info=exc)
-            exc = SchemaError("internal", f"{type(exc).__name__}: {exc}")
-        self._publish_error(self._key(team, TeamLeaf.ERROR), exc)
 
     def _reply_error(self, query, error: SchemaError) -> None:
         self.stats.count_error(error.code)
@@ -338,7 +330,8 @@ class PlannerService(ZenohService):
         started = time.monotonic()
         planner = self._teams.planner_for(team, request)
         name = getattr(planner, "name", "?")
-        budget = planning_budget_ms(request.deadline_ms, team.base_deadline_ms, received, started, name)
+        margin = self.settings.deadline_margin_ms
+        budget = planning_budget_ms(request.deadline_ms, team.base_deadline_ms, received, started, name, margin)
         if hasattr(planner, "deadline_ms"):
             planner.deadline_ms = budget
         try:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import collections
+from dataclasses import dataclass, field
 
 from server.keys import DEFAULT_PREFIX, is_prefix
 from server.schema import DEFAULT_MAX_PAYLOAD_BYTES
@@ -21,6 +22,7 @@ class ServiceSettings:
     max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
     max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
     seed: int = 0  # seed of the random generator handed to each team's planner
+    deadline_margin_ms: float = 2.0  # ms of a deadline kept for the reply (server.deadline)
 
     def __post_init__(self) -> None:
         from occtrack.errors import InputError
@@ -31,6 +33,8 @@ class ServiceSettings:
             )
         if not self.idle_release_s > 0:
             raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
+        if not self.deadline_margin_ms >= 0:
+            raise InputError(f"deadline_margin_ms: must be >= 0 ms, got {self.deadline_margin_ms}")
         if not self.evict_idle_s >= 0:
             raise InputError(f"--evict-idle: must be >= 0 s, got {self.evict_idle_s}")
         for name in ("max_payload_bytes", "max_teams", "max_queued_queries", "max_queued_measurements"):
@@ -50,6 +54,11 @@ class ServiceStats(ErrorCounts):
     teams_released: int = 0
     teams_evicted: int = 0  # released to make room for a new team (also counted in teams_released)
     releases: int = 0  # release messages and queries received
+    deadline_replies: int = 0  # deadline_exceeded answered by the watch at a query's deadline
+    late_plans_dropped: int = 0  # queries answered by the watch, then skipped or their plan dropped
+    #: (outcome, ms) of the newest answers to queries with a deadline: the answer's sending time
+    #: minus the deadline (arrival + deadline_ms; negative: in time); outcome "ok" or the error code.
+    lateness_ms: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
     measurements: int = 0  # measurement messages received
     measurements_fused: int = 0
     estimates: int = 0

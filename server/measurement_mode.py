@@ -1,0 +1,70 @@
+"""Measurement mode of the planning service: each team's messages fused by its joint EKF
+(:mod:`server.measurements`), the belief published on ``estimate``, a plan on ``cmd``.
+
+A mixin of :class:`server.planner_service.PlannerService`, run by its worker thread.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from server.errors import SchemaError
+from server.jobs import Job
+from server.keys import TeamLeaf
+from server.schema import ENCODING, PlanRequest, check_encoding
+
+log = logging.getLogger("occtrack.server.planner")
+
+
+class MeasurementMode:
+    """What :class:`~server.planner_service.PlannerService` does with measurement messages."""
+
+    def _handle_measurements(self, jobs: list[Job]) -> None:
+        """Fuse every message of one team in order, publish the belief after each, then plan
+        once on the final belief with the last good message's options and publish ``cmd``."""
+        from server.measurements import TeamEstimator, decode_measurements
+        from solvers import PLANNERS
+
+        name = jobs[0].team
+        last = None
+        for job in jobs:
+            try:
+                check_encoding(job.encoding)
+                message = decode_measurements(job.payload, self.settings.max_payload_bytes, methods=PLANNERS)
+                team = self._teams.team(name)
+                if team.estimator is None:
+                    team.estimator = TeamEstimator()
+                belief = team.estimator.fuse(message)
+                self.stats.measurements_fused += 1
+                if team.estimate is None:
+                    team.estimate = self._session.declare_publisher(
+                        self._key(name, TeamLeaf.ESTIMATE), encoding=ENCODING
+                    )
+                team.estimate.put(belief.encode())
+                self.stats.estimates += 1
+                last = (message, belief, job.received)
+            except Exception as exc:
+                self._measurement_error(name, exc)
+        if last is None:
+            return
+        message, belief, received = last
+        try:
+            request = PlanRequest(
+                belief.t,
+                belief.quads,
+                belief.target,
+                belief.cov,
+                message.horizon,
+                message.deadline_ms,
+                message.method,
+                message.scenario,
+            )
+            self._put_cmd(name, self.plan_request(name, request, received))
+        except Exception as exc:
+            self._measurement_error(name, exc)
+
+    def _measurement_error(self, team: str, exc: Exception) -> None:
+        if not isinstance(exc, SchemaError):
+            log.exception("measurement mode failed", exc_info=exc)
+            exc = SchemaError("internal", f"{type(exc).__name__}: {exc}")
+        self._publish_error(self._key(team, TeamLeaf.ERROR), exc)
