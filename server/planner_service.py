@@ -53,6 +53,7 @@ from server.schema import (
     decode_plan_request,
 )
 from server.service_base import ZenohService, quietly
+from server.shard_service import ShardMember
 from server.team_cache import TeamCache, default_method
 
 log = logging.getLogger("occtrack.server.planner")
@@ -70,7 +71,7 @@ __all__ = [
 ]
 
 
-class PlannerService(MeasurementMode, ZenohService):
+class PlannerService(MeasurementMode, ShardMember, ZenohService):
     """One Zenoh session serving any number of teams. Use as a context manager."""
 
     worker_name = "occtrack-planner-worker"
@@ -109,6 +110,7 @@ class PlannerService(MeasurementMode, ZenohService):
 
     def _declare(self) -> None:
         prefix, session = self.settings.prefix, self._session
+        self._declare_membership()  # before serving: know the other instances first
         self._keep(session.declare_queryable(every_team_key(prefix, TeamLeaf.PLAN), self._on_query))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.BELIEF), self._on_belief))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.MEASUREMENTS), self._on_measurements))
@@ -153,6 +155,10 @@ class PlannerService(MeasurementMode, ZenohService):
         try:
             self.stats.queries += 1
             team = team_of(self.settings.prefix, str(query.key_expr), TeamLeaf.PLAN)
+            if not self.owns(team):  # another instance answers: finalise without a reply
+                self.stats.not_owned += 1
+                quietly(query.drop)
+                return
             payload = b"" if query.payload is None else query.payload.to_bytes()
             if query.payload is not None:
                 check_encoding(query.encoding)
@@ -177,6 +183,9 @@ class PlannerService(MeasurementMode, ZenohService):
     def _on_belief(self, sample) -> None:
         try:
             team = team_of(self.settings.prefix, str(sample.key_expr), TeamLeaf.BELIEF)
+            if not self.owns(team):
+                self.stats.not_owned += 1
+                return
             job = Job(JobKind.BELIEF, team, sample.payload.to_bytes(), time.monotonic(), encoding=sample.encoding)
             self.stats.beliefs += 1  # before the worker can plan it: beliefs >= cmds + dropped at any time
             if self._jobs.put_belief(job):
@@ -189,6 +198,9 @@ class PlannerService(MeasurementMode, ZenohService):
     def _on_measurements(self, sample) -> None:
         try:
             team = team_of(self.settings.prefix, str(sample.key_expr), TeamLeaf.MEASUREMENTS)
+            if not self.owns(team):
+                self.stats.not_owned += 1
+                return
             self.stats.measurements += 1
             job = Job(JobKind.MEASUREMENTS, team, sample.payload.to_bytes(), time.monotonic(), encoding=sample.encoding)
             self._jobs.put_measurements(job)
@@ -204,6 +216,11 @@ class PlannerService(MeasurementMode, ZenohService):
         """A ``release`` put (``query`` None) or query: the worker forgets the team."""
         try:
             team = team_of(self.settings.prefix, str(key_expr), TeamLeaf.RELEASE)
+            if not self.owns(team):
+                self.stats.not_owned += 1
+                if query is not None:
+                    quietly(query.drop)
+                return
             self.stats.releases += 1
             self._jobs.put_release(Job(JobKind.RELEASE, team, b"", time.monotonic(), query=query))
         except SchemaError as exc:
@@ -225,6 +242,7 @@ class PlannerService(MeasurementMode, ZenohService):
         elif job is not None:
             self._handle(job)
         self._teams.release_idle()
+        self._hand_over()
 
     def _answer_at_deadline(self, job: Job) -> None:
         """The watch's answer to a query whose deadline came first (see :mod:`server.deadline`)."""
@@ -249,6 +267,8 @@ class PlannerService(MeasurementMode, ZenohService):
                 self.stats.late_plans_dropped += 1
                 return
             job.answer.started = time.monotonic()
+        if job.kind is JobKind.BELIEF and not self.owns(job.team):  # moved while it waited: the owner plans it
+            return
         try:
             if job.kind is JobKind.BELIEF:
                 check_encoding(job.encoding)

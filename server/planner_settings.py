@@ -54,6 +54,8 @@ class ServiceStats(ErrorCounts):
     teams_released: int = 0
     teams_evicted: int = 0  # released to make room for a new team (also counted in teams_released)
     releases: int = 0  # release messages and queries received
+    not_owned: int = 0  # messages and queries left to the instance owning their team (sharding)
+    teams_handed_over: int = 0  # served teams released because another instance owns them now
     deadline_replies: int = 0  # deadline_exceeded answered by the watch at a query's deadline
     late_plans_dropped: int = 0  # queries answered by the watch, then skipped or their plan dropped
     #: (outcome, ms) of the newest answers to queries with a deadline: the answer's sending time
