@@ -85,7 +85,7 @@ def round_trip(method: str, count: int) -> dict:
 
 
 @contextlib.contextmanager
-def service_process(max_teams: int, extra: tuple[str, ...] = ()):
+def service_process(max_teams: int, extra: tuple[str, ...] = (), ready_instances: int = 1):
     """``occtrack serve planner`` in a child process on a free loopback port (so that the
     clients here do not share its interpreter lock); yields its endpoint, stops it with SIGTERM."""
     import os
@@ -113,6 +113,7 @@ def service_process(max_teams: int, extra: tuple[str, ...] = ()):
         line = child.stdout.readline()
         if "occtrack planner service" not in line:
             raise RuntimeError(f"the planner service did not start: {line.strip()!r}")
+        _wait_for_instances(endpoint, line.rsplit("zid ", 1)[-1].split())
         yield endpoint
     finally:
         if child.poll() is None:
@@ -124,8 +125,33 @@ def service_process(max_teams: int, extra: tuple[str, ...] = ()):
         reap(child)
 
 
+def _wait_for_instances(endpoint: str, zids: list[str], timeout: float = 30.0) -> None:
+    """Until every instance (worker) reports all of them live: their shares are settled."""
+    from server.config import client_settings, open_session
+
+    if len(zids) < 2:
+        return
+    deadline = time.monotonic() + timeout
+    with open_session(client_settings(endpoint)) as session:
+        while time.monotonic() < deadline:
+            views = []
+            for zid in zids:
+                for reply in session.get(f"occtrack/@planner/{zid}/status", timeout=2.0):
+                    if reply.ok is not None:
+                        views.append(json.loads(reply.ok.payload.to_bytes())["instances"])
+            if len(views) == len(zids) and all(view == sorted(zids) for view in views):
+                return
+            time.sleep(0.05)
+    raise RuntimeError(f"the workers {zids} did not see each other within {timeout:g} s")
+
+
 def throughput(
-    method: str, teams: int, seconds: float, deadline_ms: float | None = None, in_process: bool = True
+    method: str,
+    teams: int,
+    seconds: float,
+    deadline_ms: float | None = None,
+    in_process: bool = True,
+    endpoint: str | None = None,
 ) -> dict:
     """Plan replies per second with ``teams`` clients (one team each) querying back to back;
     with ``deadline_ms``, every request carries it and :func:`lateness` says how it was kept."""
@@ -170,7 +196,9 @@ def throughput(
 
     service = None
     with contextlib.ExitStack() as stack:
-        if in_process:
+        if endpoint is not None:
+            pass  # a service already running there
+        elif in_process:
             service, endpoint = stack.enter_context(running_service(ServiceSettings(max_teams=max(64, teams))))
         else:
             endpoint = stack.enter_context(service_process(max(64, teams)))
@@ -204,6 +232,37 @@ def throughput(
         "latency": _percentiles(flat),
         "failures": failures,
     }
+
+
+def bench_workers(method: str, workers: list[int], teams: list[int], seconds: float, json_path: Path | None) -> list:
+    """Plans/s and latency against the number of teams for each worker count (``--workers``):
+    ``occtrack serve planner --workers W`` in a child process, ``teams`` clients here."""
+    rows = []
+    for w in workers:
+        with service_process(max(64, max(teams)), ("--workers", str(w))) as endpoint:
+            for k in teams:
+                tp = throughput(method, k, seconds, endpoint=endpoint)
+                row = {
+                    "method": method,
+                    "workers": w,
+                    "teams": k,
+                    "plans_per_s": tp["replies_per_s"],
+                    "latency_ms_median": tp["latency"]["median_ms"],
+                    "latency_ms_p99": tp["latency"]["p99_ms"],
+                    "seconds": tp["seconds"],
+                    "replies": tp["replies"],
+                    "failures": tp["failures"],
+                }
+                rows.append(row)
+                print(
+                    f"{method}, {w} worker(s), {k} team(s): {row['plans_per_s']:.0f} plans/s, latency median "
+                    f"{row['latency_ms_median']:.1f} ms, p99 {row['latency_ms_p99']:.1f} ms"
+                    + (f"; failures: {tp['failures'][:2]}" if tp["failures"] else ""),
+                    flush=True,
+                )
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    return rows
 
 
 def bench_service(

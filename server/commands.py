@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from server import view_command
+from server import bench_command, view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
 
@@ -55,11 +55,19 @@ def register(subparsers) -> None:
         help="a team idle for S seconds may be evicted to make room for a new one (default 10)",
     )
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
+    planner.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="planning processes (default 1; e.g. $(nproc) to use every core): N > 1 runs N workers that share the "
+        "teams by the sharding rule, behind a router session of this process on the --listen endpoints",
+    )
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
     serve.set_defaults(handler=lambda args: _no_service(serve))
-    _register_bench(subparsers)
+    bench_command.register(subparsers)
     view_command.register(subparsers)
 
 
@@ -197,54 +205,6 @@ def run_router(args: argparse.Namespace) -> int:
     return code
 
 
-def _register_bench(subparsers) -> None:
-    """``occtrack bench service``, attached to the shared ``bench`` command."""
-    from occtrack.commands.groups import bench_targets
-
-    nested = bench_targets(subparsers)
-    b = nested.add_parser(
-        "service",
-        help="round trip of `plan` over loopback Zenoh beside the in-process planner, and throughput with 10 teams",
-        description="Starts a planning service in this process on a free loopback port, sends the same "
-        "requests through a PlannerClient and to an in-process planner, and prints the median and "
-        "99th percentile of both and the overhead; then the throughput with --teams teams at once.",
-    )
-    b.add_argument(
-        "--method",
-        default="chain",
-        help="planner (default chain: planning time is negligible, so the figures show the transport)",
-    )
-    b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
-    b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
-    b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
-    b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
-    b.add_argument(
-        "--deadline-ms",
-        type=float,
-        default=None,
-        metavar="MS",
-        help="every throughput request carries deadline_ms MS; prints how replies kept it (lateness per outcome)",
-    )
-    b.add_argument(
-        "--service-process",
-        action="store_true",
-        help="run the throughput's service as `occtrack serve planner` in a child process (default: in this process)",
-    )
-    b.set_defaults(handler=run_bench_service)
-
-
-def run_bench_service(args: argparse.Namespace) -> int:
-    from occtrack.errors import InputError
-    from server.bench import bench_service
-
-    if args.deadline_ms is not None and not args.deadline_ms > 0:
-        raise InputError(f"--deadline-ms: must be > 0 ms, got {args.deadline_ms:g}")
-    bench_service(
-        args.method, args.requests, args.teams, args.seconds, args.json, args.deadline_ms, not args.service_process
-    )
-    return 0
-
-
 def _no_service(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
     return 2
@@ -311,6 +271,8 @@ def run_planner(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
+    if args.workers != 1:
+        return _run_workers(args, settings, zenoh_settings)
 
     def on_ready(service) -> None:
         print(
@@ -333,3 +295,29 @@ def run_planner(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+def _run_workers(args: argparse.Namespace, settings, zenoh_settings) -> int:
+    import sys
+
+    from occtrack.errors import InputError
+    from server.workers import serve_workers
+
+    if args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.config is not None:
+        raise InputError("--workers: more than 1 needs the built-in config (not --config)")
+
+    def on_ready(zids) -> None:
+        print(
+            f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, {args.workers} workers, "
+            f"zid {' '.join(zids)}",
+            flush=True,
+        )
+
+    try:
+        code = _serve_until_signal(lambda stop: serve_workers(args, zenoh_settings, stop, on_ready))
+    except ConnectionError as exc:
+        raise InputError(f"planner service: {exc}") from None
+    print(f"occtrack planner service stopped: {args.workers} workers", file=sys.stderr, flush=True)
+    return code

@@ -4,7 +4,7 @@ A mixin of :class:`server.planner_service.PlannerService`. Before it serves, an 
 declares its token ``<prefix>/@planner/<zid>``, follows the other instances' tokens (a
 liveliness subscriber with history, and one liveliness get so that it knows them before its
 first answer) and a queryable ``<prefix>/@planner/<zid>/status`` (its view: instances and
-served teams). Its callbacks then drop what it does not own: a query is finalised without a
+served teams, process id). Its callbacks then drop what it does not own: a query is finalised without a
 reply (a default ``get`` completes with the owner's one reply), a belief, measurement or
 release message is ignored. When the set of instances changes, the worker releases the teams
 it no longer owns (their ``alive/planner`` tokens go), counted in ``teams_handed_over``.
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 
 from server.sharding import Membership, every_instance_key, instance_key
 
@@ -67,6 +68,7 @@ class ShardMember:
                 "instance": self._membership.me,
                 "instances": self._membership.instances(),
                 "teams": self._teams.names(),
+                "pid": os.getpid(),
             }
             query.reply(query.key_expr, json.dumps(status).encode(), encoding="application/json")
         except Exception:

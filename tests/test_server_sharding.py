@@ -118,7 +118,20 @@ def test_teams_are_planned_once_fail_over_on_sigkill_and_move_to_a_joiner(tmp_pa
             for stream in streams.values():
                 stream.put(PlanRequest.from_belief(mean, cov, float(step + 1), method="chain"))
             time.sleep(0.01)
-        assert wait_for(lambda: all((team, 20.0) in cmds for team in streams), 20.0)
+
+        # Beliefs are best effort (latest wins, dropped under congestion): until each team has a
+        # cmd for a later belief, put new ones (every t distinct, so duplicates still show).
+        def answered_late(team):
+            with lock:
+                return any(k[0] == team and k[1] >= 100.0 for k in cmds)
+
+        for team, stream in streams.items():
+            t = 100.0
+            while not answered_late(team) and t < 400.0:
+                stream.put(PlanRequest.from_belief(mean, cov, t, method="chain"))
+                wait_for(lambda team=team: answered_late(team), 1.0)
+                t += 1.0
+            assert t < 400.0, team
         with lock:
             assert max(cmds.values()) == 1, {k: v for k, v in cmds.items() if v > 1}
 

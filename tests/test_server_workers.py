@@ -1,0 +1,88 @@
+"""``occtrack serve planner --workers N``: N processes behind this one's endpoint share the
+teams by the sharding rule; a worker that dies is started again; SIGTERM stops them all."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import zenoh
+
+from server.config import client_settings, open_session
+from server.keys import TeamLeaf, team_key
+from server.schema import PlanRequest
+from server.sharding import live_instances, owner_of
+from server.testing import loopback_endpoint, reap, sample_belief, wait_for
+
+ROOT = Path(__file__).resolve().parents[1]
+TEAMS = [f"w{k}" for k in range(16)]
+
+
+def read_line(process, timeout):
+    import selectors
+
+    with selectors.DefaultSelector() as selector:
+        selector.register(process.stdout, selectors.EVENT_READ)
+        return process.stdout.readline() if selector.select(timeout) else None
+
+
+def statuses(session, zids):
+    out = []
+    for zid in zids:
+        for reply in session.get(f"occtrack/@planner/{zid}/status", timeout=2.0):
+            if reply.ok is not None:
+                out.append(json.loads(reply.ok.payload.to_bytes()))
+    return out
+
+
+def views(session, zids):
+    return [status["instances"] for status in statuses(session, zids)]
+
+
+def answers(session, team, timeout=10.0):
+    mean, cov = sample_belief(3)
+    payload = PlanRequest.from_belief(mean, cov, 0.0, method="chain").encode()
+    handler = session.get(
+        team_key("occtrack", team, TeamLeaf.PLAN),
+        payload=payload,
+        consolidation=zenoh.ConsolidationMode.NONE,
+        timeout=timeout,
+    )
+    return [str(reply.replier_id.zid) for reply in handler if reply.ok is not None]
+
+
+def test_workers_share_the_teams_and_are_restarted(tmp_path):
+    endpoint = loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "2", "--listen", endpoint]
+    log = tmp_path / "service.log"
+    with open(log, "w") as err:
+        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
+    try:
+        line = read_line(process, 90.0) or ""
+        assert "2 workers" in line and endpoint in line, (line, log.read_text())
+        zids = sorted(line.rsplit("zid ", 1)[1].split())
+        assert len(zids) == 2
+        with open_session(client_settings(endpoint)) as session:
+            assert wait_for(lambda: views(session, zids) == [zids, zids], 30.0, poll_s=0.1)
+            for team in TEAMS:
+                assert answers(session, team) == [owner_of(team, zids)], team
+            assert {owner_of(team, zids) for team in TEAMS} == set(zids)  # both work (chance of not: 2^-15)
+
+            pids = [status["pid"] for status in statuses(session, zids)]
+            children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
+            assert sorted(map(int, children)) == sorted(pids)  # the workers are this service's children
+            os.kill(pids[0], signal.SIGKILL)  # a worker dies ...
+            assert wait_for(lambda: len(set(live_instances(session, "occtrack")) - set(zids)) == 1, 60.0, 0.1)
+            now = live_instances(session, "occtrack")  # ... and is started again, with a new id
+            assert len(now) == 2 and zids[1] in now
+            assert wait_for(lambda: views(session, now) == [now, now], 30.0, poll_s=0.1)
+            for team in TEAMS:
+                assert answers(session, team) == [owner_of(team, now)], team
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=60.0) == 0
+        assert "occtrack planner service stopped: 2 workers" in log.read_text()
+    finally:
+        reap(process)
