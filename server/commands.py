@@ -56,6 +56,14 @@ def register(subparsers) -> None:
     )
     planner.add_argument("--seed", type=int, default=0, help="seed of the planners' random generators (default 0)")
     planner.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="keep each measurement-mode team's belief, options and last plan in the SQLite database PATH "
+        "(written every 0.5 s and on shutdown) and resume from it after a restart or a takeover (default: off)",
+    )
+    planner.add_argument(
         "--workers",
         type=int,
         default=1,
@@ -269,6 +277,7 @@ def run_planner(args: argparse.Namespace) -> int:
         max_teams=args.max_teams,
         evict_idle_s=args.evict_idle,
         seed=args.seed,
+        state_path=args.state,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
     if args.workers != 1:

@@ -34,8 +34,12 @@ class MeasurementMode:
                 team = self._teams.team(name)
                 if team.estimator is None:
                     team.estimator = TeamEstimator()
+                    message = self._resumed(name, message)
                 belief = team.estimator.fuse(message)
                 self.stats.measurements_fused += 1
+                if self._state is not None:
+                    options = {"method": message.method, "horizon": message.horizon, "scenario": message.scenario}
+                    self._state.note(name, belief=belief.encode(), options=options)
                 if team.estimate is None:
                     team.estimate = self._session.declare_publisher(
                         self._key(name, TeamLeaf.ESTIMATE), encoding=ENCODING
@@ -59,9 +63,31 @@ class MeasurementMode:
                 message.method,
                 message.scenario,
             )
-            self._put_cmd(name, self.plan_request(name, request, received))
+            reply = self.plan_request(name, request, received)
+            self._put_cmd(name, reply)
+            if self._state is not None:
+                self._state.note(name, plan=reply.encode())
         except Exception as exc:
             self._measurement_error(name, exc)
+
+    def _resumed(self, name: str, message):
+        """``message`` for a team this instance has just opened: with the stored belief as its
+        ``init`` when ``--state`` has one and the message brings none (:mod:`server.state`)."""
+        import dataclasses
+
+        from server.schema import decode_plan_request
+
+        stored = self._state.load(name) if self._state is not None and message.init is None else None
+        if stored is None:
+            return message
+        belief = decode_plan_request(stored["belief"], None)
+        if message.t <= belief.t:
+            raise SchemaError(
+                "out_of_order", f"t: {float(message.t)!r} is not after the stored belief's t = {float(belief.t)!r}"
+            )
+        self.stats.teams_resumed += 1
+        log.info("team %s resumes from its stored belief at t = %g", name, belief.t)
+        return dataclasses.replace(message, init=belief)
 
     def _measurement_error(self, team: str, exc: Exception) -> None:
         if not isinstance(exc, SchemaError):

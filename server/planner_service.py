@@ -54,7 +54,9 @@ from server.schema import (
 )
 from server.service_base import ZenohService, quietly
 from server.shard_service import ShardMember
+from server.state import StateStore
 from server.team_cache import TeamCache, default_method
+from server.team_release import TeamRelease
 
 log = logging.getLogger("occtrack.server.planner")
 
@@ -71,7 +73,7 @@ __all__ = [
 ]
 
 
-class PlannerService(MeasurementMode, ShardMember, ZenohService):
+class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
     """One Zenoh session serving any number of teams. Use as a context manager."""
 
     worker_name = "occtrack-planner-worker"
@@ -92,6 +94,11 @@ class PlannerService(MeasurementMode, ShardMember, ZenohService):
             settings.evict_idle_s,
         )
         self._watch = DeadlineWatch(self._answer_at_deadline)
+        self._state = (
+            None
+            if settings.state_path is None
+            else StateStore(settings.state_path, settings.prefix, settings.state_interval_s)
+        )
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -128,6 +135,8 @@ class PlannerService(MeasurementMode, ShardMember, ZenohService):
             if job.answer is None or job.answer.claim():
                 self._reply_error(job.query, stopped)
         self._teams.release_all()
+        if self._state is not None:
+            self._state.close()
 
     def _open_team(self, name: str) -> tuple[Any, Any]:
         import zenoh
@@ -212,25 +221,6 @@ class PlannerService(MeasurementMode, ShardMember, ZenohService):
         except Exception:
             log.exception("measurements callback failed")
 
-    def _on_release(self, key_expr, query) -> None:
-        """A ``release`` put (``query`` None) or query: the worker forgets the team."""
-        try:
-            team = team_of(self.settings.prefix, str(key_expr), TeamLeaf.RELEASE)
-            if not self.owns(team):
-                self.stats.not_owned += 1
-                if query is not None:
-                    quietly(query.drop)
-                return
-            self.stats.releases += 1
-            self._jobs.put_release(Job(JobKind.RELEASE, team, b"", time.monotonic(), query=query))
-        except SchemaError as exc:
-            if query is not None:
-                self._reply_error(query, exc)
-            else:
-                self.stats.count_error(exc.code)
-        except Exception:
-            log.exception("release callback failed")
-
     # ------------------------------------------------------------------ worker thread
 
     def _work(self, timeout_s: float) -> None:
@@ -243,13 +233,14 @@ class PlannerService(MeasurementMode, ShardMember, ZenohService):
             self._handle(job)
         self._teams.release_idle()
         self._hand_over()
+        if self._state is not None:
+            self._state.flush()
 
     def _answer_at_deadline(self, job: Job) -> None:
         """The watch's answer to a query whose deadline came first (see :mod:`server.deadline`)."""
         started = job.answer.started
-        where = (
-            "waiting in the queue" if started is None else f"planning ({(started - job.received) * 1e3:.1f} ms queued)"
-        )
+        queued = "" if started is None else f" ({(started - job.received) * 1e3:.1f} ms queued)"
+        where = "waiting in the queue" if started is None else f"planning{queued}"
         deadline_ms = peek_deadline_ms(job.payload)
         self.stats.deadline_replies += 1
         message = f"deadline_ms: {deadline_ms:g} ms came while the request was {where}"
@@ -298,24 +289,6 @@ class PlannerService(MeasurementMode, ShardMember, ZenohService):
             self._put_cmd(job.team, reply)
         else:
             self._publish_error(self._key(job.team, TeamLeaf.ERROR), error)
-
-    def _handle_release(self, jobs: list[Job]) -> None:
-        """Release the team (if served) and answer the release queries."""
-        import json
-
-        name = jobs[0].team
-        team = self._teams.get(name)
-        if team is not None:
-            self._teams.release(team)
-        answer = json.dumps({"version": 1, "team": name, "released": team is not None}).encode()
-        for job in jobs:
-            if job.query is not None:
-                try:
-                    job.query.reply(self._key(name, TeamLeaf.RELEASE), answer, encoding=ENCODING)
-                except Exception:
-                    log.warning("could not answer the release of team %s", name)
-                finally:
-                    quietly(job.query.drop)
 
     def _put_cmd(self, name: str, reply: PlanReply) -> None:
         team = self._teams.get(name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from server.keys import DEFAULT_PREFIX, is_prefix
 from server.schema import DEFAULT_MAX_PAYLOAD_BYTES
@@ -22,6 +23,8 @@ class ServiceSettings:
     max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
     max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
     seed: int = 0  # seed of the random generator handed to each team's planner
+    state_path: Path | None = None  # SQLite file of the teams' state (server.state); None: none kept
+    state_interval_s: float = 0.5  # s between writes of the changed teams' state
     deadline_margin_ms: float = 2.0  # ms of a deadline kept for the reply (server.deadline)
 
     def __post_init__(self) -> None:
@@ -33,6 +36,8 @@ class ServiceSettings:
             )
         if not self.idle_release_s > 0:
             raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
+        if not self.state_interval_s > 0:
+            raise InputError(f"state_interval_s: must be > 0 s, got {self.state_interval_s}")
         if not self.deadline_margin_ms >= 0:
             raise InputError(f"deadline_margin_ms: must be >= 0 ms, got {self.deadline_margin_ms}")
         if not self.evict_idle_s >= 0:
@@ -55,6 +60,7 @@ class ServiceStats(ErrorCounts):
     teams_evicted: int = 0  # released to make room for a new team (also counted in teams_released)
     releases: int = 0  # release messages and queries received
     not_owned: int = 0  # messages and queries left to the instance owning their team (sharding)
+    teams_resumed: int = 0  # teams opened from their stored belief (--state)
     teams_handed_over: int = 0  # served teams released because another instance owns them now
     deadline_replies: int = 0  # deadline_exceeded answered by the watch at a query's deadline
     late_plans_dropped: int = 0  # queries answered by the watch, then skipped or their plan dropped

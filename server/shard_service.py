@@ -85,6 +85,8 @@ class ShardMember:
         if membership is None or membership.version == self._seen_version:
             return
         self._seen_version = membership.version
+        if self._state is not None:  # the new owners resume from what is stored now
+            self._state.flush(force=True)
         for name in self._teams.names():
             if not membership.owns(name):
                 team = self._teams.get(name)

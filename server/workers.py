@@ -28,6 +28,8 @@ def worker_command(args: argparse.Namespace, connect: list[str]) -> list[str]:
         command += ["--connect", endpoint]
     command += ["--prefix", args.prefix, "--idle-release", repr(args.idle_release), "--max-teams", str(args.max_teams)]
     command += ["--evict-idle", repr(args.evict_idle), "--seed", str(args.seed), "--log-level", args.log_level]
+    if args.state is not None:
+        command += ["--state", str(args.state)]
     if args.max_payload_bytes:
         command += ["--max-payload-bytes", str(args.max_payload_bytes)]
     return command

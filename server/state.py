@@ -1,0 +1,107 @@
+"""``occtrack serve planner --state PATH``: team state that survives a restart or a failover.
+
+An SQLite database (standard library, WAL journal, so that the worker processes of
+``--workers`` and the instances of one machine can share it) with one row per team in
+measurement mode: its newest belief (the ``estimate`` message, belief schema), the options of
+the newest message (``method``, ``horizon``, ``scenario``) and the newest plan reply (``cmd``).
+The worker writes the rows that changed every ``interval_s`` (default 0.5 s) and on shutdown
+or handover; an instance that opens a team (after a restart, or taking it over) and finds a
+row resumes from that belief instead of the default one: the next message needs no ``init``.
+A ``release`` deletes the team's row.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+SCHEMA = """CREATE TABLE IF NOT EXISTS teams (
+    prefix TEXT NOT NULL, team TEXT NOT NULL, state TEXT NOT NULL, updated REAL NOT NULL,
+    PRIMARY KEY (prefix, team))"""
+
+
+class StateStore:
+    """The rows of one prefix; safe from any thread (one connection behind a lock)."""
+
+    def __init__(self, path: Path, prefix: str, interval_s: float = 0.5) -> None:
+        self.path, self.prefix, self.interval_s = Path(path), prefix, interval_s
+        try:
+            self._db = sqlite3.connect(str(self.path), timeout=10.0, check_same_thread=False, isolation_level=None)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute(SCHEMA)
+        except sqlite3.Error as exc:
+            from occtrack.errors import InputError
+
+            raise InputError(f"--state: {self.path} is not a usable SQLite database ({exc})") from None
+        self._lock = threading.Lock()
+        self._dirty: dict[str, dict] = {}
+        self._last_flush = time.monotonic()
+        self.writes = 0  # rows written
+
+    def load(self, team: str) -> dict | None:
+        """The stored state of ``team`` (``{"belief": bytes, "options": {...}, "plan": bytes | None}``)."""
+        with self._lock:
+            return self._load(team)
+
+    def _load(self, team: str) -> dict | None:
+        if team in self._dirty:
+            return dict(self._dirty[team])
+        row = self._db.execute("SELECT state FROM teams WHERE prefix = ? AND team = ?", (self.prefix, team)).fetchone()
+        if row is None:
+            return None
+        state = json.loads(row[0])
+        return {
+            "belief": state["belief"].encode(),
+            "options": state.get("options", {}),
+            "plan": state["plan"].encode() if state.get("plan") else None,
+        }
+
+    def note(self, team: str, belief: bytes | None = None, options: dict | None = None, plan: bytes | None = None):
+        """Record a change of ``team`` (written at the next :meth:`flush`)."""
+        with self._lock:
+            state = self._load(team) or {"belief": None, "options": {}, "plan": None}  # a change to the stored row
+            if belief is not None:
+                state["belief"] = belief
+            if options is not None:
+                state["options"] = options
+            if plan is not None:
+                state["plan"] = plan
+            self._dirty[team] = state
+
+    def flush(self, force: bool = False) -> None:
+        """Write the changed rows if ``interval_s`` has passed since the last write (or ``force``)."""
+        now = time.monotonic()
+        with self._lock:
+            if not self._dirty or (not force and now - self._last_flush < self.interval_s):
+                return
+            rows = []
+            for team, state in self._dirty.items():
+                if state["belief"] is None:
+                    continue
+                text = {
+                    "version": 1,
+                    "belief": state["belief"].decode(),
+                    "options": state["options"],
+                    "plan": state["plan"].decode() if state["plan"] else None,
+                }
+                rows.append((self.prefix, team, json.dumps(text), time.time()))
+            self._dirty.clear()
+            self._last_flush = now
+            self._db.execute("BEGIN")
+            self._db.executemany("INSERT OR REPLACE INTO teams VALUES (?, ?, ?, ?)", rows)
+            self._db.execute("COMMIT")
+            self.writes += len(rows)
+
+    def forget(self, team: str) -> None:
+        with self._lock:
+            self._dirty.pop(team, None)
+            self._db.execute("DELETE FROM teams WHERE prefix = ? AND team = ?", (self.prefix, team))
+
+    def close(self) -> None:
+        self.flush(force=True)
+        with self._lock:
+            self._db.close()
