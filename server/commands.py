@@ -166,6 +166,14 @@ def _register_estimator(services) -> None:
         metavar="S",
         help="wall seconds of silence after which a robot is not waited for (default 0.5)",
     )
+    est.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="keep the particle set in the SQLite database PATH (every 1 s and on shutdown) and start from it "
+        "after a restart (default: off)",
+    )
     _add_zenoh_options(est, DEFAULT_ESTIMATOR_ENDPOINT)
     est.set_defaults(handler=run_estimator)
 
@@ -235,6 +243,7 @@ def run_estimator(args: argparse.Namespace) -> int:
         method=args.method,
         seed=args.seed,
         latency_s=args.latency,
+        state_path=args.state,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_ESTIMATOR_ENDPOINT)
 

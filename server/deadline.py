@@ -90,8 +90,11 @@ class DeadlineWatch:
     """One thread calling ``on_due(item)`` at each watched time unless the item's ``answer``
     (a :class:`ReplyOnce`) was claimed first. Safe from any thread; :meth:`close` joins."""
 
-    def __init__(self, on_due: Callable[[Any], None], name: str = "occtrack-deadline-watch") -> None:
+    def __init__(
+        self, on_due: Callable[[Any], None], name: str = "occtrack-deadline-watch", max_items: int = 1024
+    ) -> None:
         self._on_due = on_due
+        self.max_items = max_items  # beyond, the answered items are pruned (bounded memory)
         self._heap: list[tuple[float, int, Any]] = []
         self._order = itertools.count()
         self._cond = threading.Condition()
@@ -105,6 +108,9 @@ class DeadlineWatch:
     def watch(self, due: float, item: Any) -> None:
         """Call ``on_due(item)`` at ``due`` (``time.monotonic()``) if nobody answered it by then."""
         with self._cond:
+            if len(self._heap) >= self.max_items:  # answered long before their deadline: forget them
+                self._heap = [entry for entry in self._heap if not entry[2].answer.answered]
+                heapq.heapify(self._heap)
             heapq.heappush(self._heap, (due, next(self._order), item))
             self._cond.notify()
 

@@ -28,90 +28,22 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Literal, get_args
 
 import numpy as np
 
 from server.config import ZenohSettings
 from server.estimator_schema import LEAVES, SYNC, EstimateMessage, decode_estimate, decode_robot_message
-from server.keys import DEFAULT_PREFIX, RobotLeaf, is_prefix, is_team_name, robot_base, robot_key
-from server.schema import DEFAULT_MAX_PAYLOAD_BYTES, ENCODING, SchemaError, check_encoding
-from server.service_base import ErrorCounts, ZenohService
+from server.estimator_settings import EstimatorMethod, EstimatorSettings, EstimatorStats, load_team
+from server.estimator_state import EstimatorStateStore
+from server.keys import RobotLeaf, robot_base, robot_key
+from server.schema import ENCODING, SchemaError, check_encoding
+from server.service_base import ZenohService
 from server.stream_order import StreamOrder, merge_rows
 
 log = logging.getLogger("occtrack.server.estimator")
 
-#: The filters an instance can run (``occtrack.pfuclt.runner.PF_METHODS``).
-EstimatorMethod = Literal["pfuclt", "naive"]
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    prefix: str = DEFAULT_PREFIX
-    team: str = "team1"
-    robot: int = 1  # id of the robot this instance runs on (in meta.robots)
-    particles: int = 250
-    method: EstimatorMethod = "pfuclt"
-    seed: int = 0
-    t0: float = 0.0  # s, time of the priors
-    latency_s: float = 0.5  # wall s of silence after which a robot is not waited for
-    join_after_s: float = 1.0  # data s after t0: a first iteration later than this joins a running stream
-    join_wait_s: float = 1.0  # wall s a joining instance waits for another instance's estimate
-    # Catching up: once an iteration has waited catch_up_s wall s, the ready iterations within
-    # merge_s data s after it run as one (every odometry row, each robot's newest observations);
-    # None: never (every time stamp its own iteration, the exact replay of a dataset).
-    catch_up_s: float | None = 0.25
-    merge_s: float = 0.1
-    max_pending: int = 5000  # messages waiting for their iteration; beyond, the oldest iteration runs
-    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
-    filter_options: dict = field(default_factory=dict)  # extra FilterSettings fields
-
-    def __post_init__(self) -> None:
-        from occtrack.errors import InputError
-
-        if not is_prefix(self.prefix):
-            raise InputError(f"--prefix: {self.prefix!r} must be key chunks separated by '/'")
-        if not is_team_name(self.team):
-            raise InputError(f"--team: {self.team!r} must be letters, digits, '_', '.', '-'")
-        if self.method not in get_args(EstimatorMethod):
-            raise InputError(f"--method: {self.method!r} is not pfuclt or naive")
-        if not self.latency_s > 0:
-            raise InputError(f"--latency: must be > 0 s, got {self.latency_s}")
-        if self.particles < 1:
-            raise InputError(f"--particles: must be >= 1, got {self.particles}")
-        if self.catch_up_s is not None and not self.catch_up_s > 0:
-            raise InputError(f"catch_up_s: must be > 0 s or None, got {self.catch_up_s}")
-        if not self.merge_s >= 0:
-            raise InputError(f"merge_s: must be >= 0 s, got {self.merge_s}")
-        if self.max_pending < 1:
-            raise InputError(f"--max-pending: must be >= 1, got {self.max_pending}")
-
-
-@dataclass
-class EstimatorStats(ErrorCounts):
-    """Counters, read by tests and printed at shutdown (``errors``: by code)."""
-
-    messages: int = 0
-    iterations: int = 0
-    late: int = 0
-    merged: int = 0  # iterations merged into a later one while catching up
-    forced: int = 0  # iterations run early because max_pending messages were waiting
-    refused: int = 0  # messages refused (busy) because the worker was far behind
-    joined_from: int | None = None  # the teammate whose estimate started a late-joining instance
-    joined_skipped: int = 0  # time stamps a joining instance dropped, already in that estimate
-    last_late: tuple | None = None  # (kind, robot, t, newest processed t) of the newest late message
-
-
-def load_team(meta_path: Path, map_path: Path):
-    """``(DatasetMeta, {landmark id: (x, y)})`` from ``meta.json`` and ``landmarks.csv``."""
-    from occtrack.pfuclt.dataset import read_meta, read_table
-
-    meta = read_meta(Path(meta_path))
-    table = read_table(Path(map_path), "landmarks.csv")
-    landmarks = {int(i): (float(x), float(y)) for i, x, y in zip(table["id"], table["x"], table["y"], strict=True)}
-    return meta, landmarks
+# The settings moved to server.estimator_settings; re-exported for the importers of this module.
+__all__ = ["EstimatorMethod", "EstimatorService", "EstimatorSettings", "EstimatorStats", "load_team", "serve"]
 
 
 class EstimatorService(ZenohService):
@@ -137,6 +69,15 @@ class EstimatorService(ZenohService):
         self.robot_ids = tuple(meta.robots)
         self._index = {r: i for i, r in enumerate(self.robot_ids)}
         self.filter = self._make_filter()
+        self._store = self._resume = None
+        if settings.state_path is not None:  # a restart: start from the stored particle set
+            self._store = EstimatorStateStore(settings.state_path, settings.prefix, settings.team, settings.robot)
+            self._resume = self._store.load(self.robot_ids, settings.particles)
+        if self._resume is not None:
+            self.filter = self._make_filter(t0=self._resume["t"])
+            self.filter.robots = self._resume["robots"].copy()
+            self.filter.object_particles = self._resume["object"].copy()
+            self.stats.resumed_at = self._resume["t"]
         self._lock = threading.Condition()
         self._pending: dict[float, list] = {}  # t -> [(index, kind, message)]
         self._pending_count = 0  # messages in _pending
@@ -150,7 +91,7 @@ class EstimatorService(ZenohService):
         self._join: EstimateMessage | None = None  # the one a late-joining instance started from
         self._publisher = None
 
-    def _make_filter(self, teammate: EstimateMessage | None = None):
+    def _make_filter(self, teammate: EstimateMessage | None = None, t0: float | None = None):
         """The filter from the priors of meta.json or, for an instance joining a running stream,
         from ``teammate``'s estimate at its time (the priors' spread around its poses and target)."""
         import dataclasses
@@ -159,7 +100,7 @@ class EstimatorService(ZenohService):
         from occtrack.pfuclt.runner import make_settings
 
         s = self.settings
-        meta, t0 = self.meta, s.t0
+        meta, t0 = self.meta, s.t0 if t0 is None else t0
         if teammate is not None:
             poses = {r: tuple(float(v) for v in p) for r, p in zip(teammate.robot_ids, teammate.poses, strict=True)}
             target = tuple(float(v) for v in teammate.target)
@@ -198,6 +139,13 @@ class EstimatorService(ZenohService):
         if estimate.robot != self.settings.robot and tuple(estimate.robot_ids) == self.robot_ids:
             with self._lock:
                 self._teammate = estimate
+
+    def _drain(self) -> None:
+        if self._store is not None:
+            if self.stats.iterations:
+                filt = self.filter
+                self._store.save(self.filter.t, self.robot_ids, filt.robots, np.asarray(filt.object_particles), True)
+            self._store.close()
 
     def _wake(self) -> None:
         with self._lock:
@@ -271,17 +219,22 @@ class EstimatorService(ZenohService):
         """Whether a first iteration that joins a running stream still waits (at most
         ``join_wait_s`` from the first message) for an estimate of another instance to start from."""
         s = self.settings
-        if self._join is not None or self.stats.iterations or t - s.t0 <= s.join_after_s:
+        if self._join is not None or self._resume is not None or self.stats.iterations or t - s.t0 <= s.join_after_s:
             return False
         behind = self._teammate is None or self._teammate.t < t  # it would leave a gap in odometry
         return behind and now - self._first_arrival < s.join_wait_s
 
     def _start_joining(self, times: list[float]) -> list[float]:
-        """A joining instance starts from the newest teammate estimate: what it already holds
-        is dropped (counted in ``joined_skipped``); returns the time stamps still pending."""
-        self._join = self._teammate
-        self.stats.joined_from = self._join.robot
-        done = [u for u in times if u <= self._join.t]
+        """A joining instance starts from its stored state or else the newest teammate estimate:
+        what it already holds for earlier times is dropped (counted in ``joined_skipped``);
+        returns the time stamps still pending."""
+        if self._resume is not None:
+            since, self._resume["applied"] = self._resume["t"], True
+        else:
+            self._join = self._teammate
+            self.stats.joined_from = self._join.robot
+            since = self._join.t
+        done = [u for u in times if u <= since]
         for u in done:
             self._pending_count -= len(self._pending.pop(u))
             del self._arrived[u]
@@ -302,8 +255,12 @@ class EstimatorService(ZenohService):
             elif not self._ready(t, now) or self._awaiting_teammate(t, now):
                 self._lock.wait(min(timeout_s, 0.02))
                 return None
-            if self._join is None and not self.stats.iterations and self._teammate is not None:
-                if t - self.settings.t0 > self.settings.join_after_s:
+            resuming = self._resume is not None and "applied" not in self._resume
+            if resuming and t <= self._resume["t"]:  # the stored state is ahead of this stream: another run
+                self._resume, resuming, self.stats.resumed_at = None, False, None
+                self.filter = self._make_filter()
+            if resuming or self._join is None and not self.stats.iterations and self._teammate is not None:
+                if resuming or t - self.settings.t0 > self.settings.join_after_s:
                     times = self._start_joining(times)
                     if not times:
                         return None
@@ -333,7 +290,7 @@ class EstimatorService(ZenohService):
     def _iterate(self, t: float, rows: list, heard: tuple, late: int) -> None:
         from occtrack.pfuclt.filter import StepInput
 
-        if self._join is not None and not self.stats.iterations:  # joining: start where the team is
+        if self._join is not None and not self.stats.iterations:  # joining: start where the team is (no resume)
             self.filter = self._make_filter(self._join)
         rows = sorted(rows, key=lambda row: row[0])  # team order, arrival order within a robot
         odometry = [(n, m.values) for n, kind, m in rows if kind == RobotLeaf.ODOM]
@@ -367,6 +324,8 @@ class EstimatorService(ZenohService):
             heard,
         )
         self.stats.iterations += 1
+        if self._store is not None:
+            self._store.save(float(t), self.robot_ids, self.filter.robots, np.asarray(self.filter.object_particles))
         try:
             self._publisher.put(estimate.encode())
         except Exception:

@@ -45,6 +45,21 @@ def test_the_watch_answers_what_nobody_claimed_and_only_that():
         watch.close()
 
 
+def test_answered_items_do_not_pile_up():
+    watch = DeadlineWatch(lambda item: None, max_items=8)  # not started: nothing fires
+    far = time.monotonic() + 3600.0
+    for _ in range(100):
+        item = Item()
+        watch.watch(far, item)
+        assert item.answer.claim()  # answered at once, its deadline an hour away
+    assert len(watch) <= 8
+    waiting = [Item() for _ in range(20)]
+    for item in waiting:
+        watch.watch(far, item)
+    assert len(watch) >= 20  # unanswered ones are all kept
+    watch.close()
+
+
 def test_peek_deadline():
     assert peek_deadline_ms(b'{"deadline_ms": 20}') == 20.0
     for payload in (b"{}", b"not json", b'{"deadline_ms": "20"}', b'{"deadline_ms": -1}', b'{"deadline_ms": true}'):
