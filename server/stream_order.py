@@ -5,8 +5,9 @@ one key only, so a message at ``t`` proves the robot's progress up to ``t`` only
 lower ``seq`` has arrived. :class:`StreamOrder` keeps that for one robot, with three rules
 for an instance that joins or rejoins a running stream (``docs/protocol.md``):
 
-* the stream starts at the first message received (whatever its ``seq``), not at ``seq`` 0;
-  a lower ``seq`` arriving just after (a straggler overtaken on another key) is data only;
+* the stream starts at the first message received, not at ``seq`` 0, unless that message is
+  one of the stream's first :data:`START_SLACK` (then it starts at 0, waiting for the ones
+  overtaken on other keys); a lower ``seq`` arriving later (a straggler) is data only;
 * a gap in ``seq`` (a message that will never come: lost before the instance subscribed,
   or dropped) is skipped once it has been open ``gap_s`` seconds or ``max_ahead`` messages
   wait behind it, so nothing waits behind a gap for ever and the buffer is bounded;
@@ -22,8 +23,8 @@ import math
 
 from server.keys import RobotLeaf
 
-#: Messages after the start of a stream within which a ``seq`` 0 is one overtaken at the start
-#: (several keys), not a restart.
+#: A first message with a ``seq`` up to this starts the stream at 0 (the lower ones were only
+#: overtaken on other keys); a ``seq`` 0 this far into a stream is a restart.
 START_SLACK = 8
 
 
@@ -51,7 +52,9 @@ class StreamOrder:
             return
         restarted = seq == 0 and self._next is not None and self._next - self._first > START_SLACK
         if self._next is None or restarted or seq < self._next - self.max_ahead:
-            self._next = self._first = seq  # (re)start of the stream
+            # (Re)start of the stream: from 0 if this is one of its first messages (a stream
+            # followed from its start stays exact), else from this one (joined late).
+            self._next = self._first = 0 if seq <= START_SLACK else seq
             self._gap_since = None
             self._ahead.clear()
         if seq < self._next:  # a straggler of a gap already skipped, or overtaken at the start

@@ -27,6 +27,14 @@ def test_a_stream_whose_first_message_was_overtaken_is_not_restarted():
     order.add(0, 0.03, now=0.0)
     order.add(2, 0.06, now=0.0)
     assert order.watermark == 0.06 and len(order) == 0
+    fresh = StreamOrder(gap_s=5.0)
+    fresh.add(2, 0.03, now=0.0)  # one of the first messages: the stream starts at 0 and waits
+    assert fresh.watermark == -np.inf and len(fresh) == 1
+    fresh.add(0, 0.03, now=0.0)
+    fresh.add(3, 0.06, now=0.0)
+    assert fresh.watermark == 0.03  # seq 1 still missing: 2 and 3 wait behind it
+    fresh.add(1, 0.03, now=0.0)
+    assert fresh.watermark == 0.06 and len(fresh) == 0
 
 
 def test_stream_starts_at_the_first_message_and_skips_gaps():
