@@ -6,8 +6,7 @@ import argparse
 from pathlib import Path
 
 from occtrack.commands.groups import seed
-from occtrack.commands.planner_help import method_help
-from server import view_command
+from server import bench_command, view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
 
@@ -41,15 +40,45 @@ def register(subparsers) -> None:
         metavar="N",
         help="refuse requests larger than N bytes (default 1048576)",
     )
-    planner.add_argument("--max-teams", type=int, default=64, metavar="N", help="teams served at once (default 64)")
+    planner.add_argument(
+        "--max-teams",
+        type=int,
+        default=64,
+        metavar="N",
+        help="teams served at once (default 64); a new team beyond evicts the least recently used team idle for "
+        "--evict-idle seconds, else gets busy",
+    )
+    planner.add_argument(
+        "--evict-idle",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="a team idle for S seconds may be evicted to make room for a new one (default 10)",
+    )
     planner.add_argument(
         "--seed", type=seed, default=0, help="seed of the planners' random generators, >= 0 (default 0)"
+    )
+    planner.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="keep each measurement-mode team's belief, options and last plan in the SQLite database PATH "
+        "(written every 0.5 s and on shutdown) and resume from it after a restart or a takeover (default: off)",
+    )
+    planner.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="planning processes (default 1; e.g. $(nproc) to use every core): N > 1 runs N workers that share the "
+        "teams by the sharding rule, behind a router session of this process on the --listen endpoints",
     )
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
     serve.set_defaults(handler=lambda args: _no_service(serve))
-    _register_bench(subparsers)
+    bench_command.register(subparsers)
     view_command.register(subparsers)
 
 
@@ -145,6 +174,14 @@ def _register_estimator(services) -> None:
         metavar="S",
         help="wall seconds of silence after which a robot is not waited for (default 0.5)",
     )
+    est.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="keep the particle set in the SQLite database PATH (every 1 s and on shutdown) and start from it "
+        "after a restart (default: off)",
+    )
     _add_zenoh_options(est, DEFAULT_ESTIMATOR_ENDPOINT)
     est.set_defaults(handler=run_estimator)
 
@@ -192,37 +229,6 @@ def run_router(args: argparse.Namespace) -> int:
     return code
 
 
-def _register_bench(subparsers) -> None:
-    """``occtrack bench service``, attached to the shared ``bench`` command."""
-    from occtrack.commands.groups import bench_targets
-
-    nested = bench_targets(subparsers)
-    b = nested.add_parser(
-        "service",
-        help="round trip of `plan` over loopback Zenoh beside the in-process planner, and throughput with 10 teams",
-        description="Starts a planning service in this process on a free loopback port, sends the same "
-        "requests through a PlannerClient and to an in-process planner, and prints the median and "
-        "99th percentile of both and the overhead; then the throughput with --teams teams at once.",
-    )
-    b.add_argument(
-        "--method",
-        default="chain",
-        help=method_help("chain: planning time is negligible, so the figures show the transport"),
-    )
-    b.add_argument("--requests", type=int, default=500, help="requests for the round-trip figures (default 500)")
-    b.add_argument("--teams", type=int, default=10, help="teams served at once for the throughput (default 10)")
-    b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
-    b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
-    b.set_defaults(handler=run_bench_service)
-
-
-def run_bench_service(args: argparse.Namespace) -> int:
-    from server.bench import bench_service
-
-    bench_service(args.method, args.requests, args.teams, args.seconds, args.json)
-    return 0
-
-
 def _no_service(parser: argparse.ArgumentParser) -> int:
     parser.print_help()
     return 2
@@ -245,6 +251,7 @@ def run_estimator(args: argparse.Namespace) -> int:
         method=args.method,
         seed=args.seed,
         latency_s=args.latency,
+        state_path=args.state,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_ESTIMATOR_ENDPOINT)
 
@@ -285,9 +292,13 @@ def run_planner(args: argparse.Namespace) -> int:
         idle_release_s=args.idle_release,
         max_payload_bytes=args.max_payload_bytes or DEFAULT_MAX_PAYLOAD_BYTES,
         max_teams=args.max_teams,
+        evict_idle_s=args.evict_idle,
         seed=args.seed,
+        state_path=args.state,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
+    if args.workers != 1:
+        return _run_workers(args, settings, zenoh_settings)
 
     def on_ready(service) -> None:
         print(
@@ -310,3 +321,29 @@ def run_planner(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+def _run_workers(args: argparse.Namespace, settings, zenoh_settings) -> int:
+    import sys
+
+    from occtrack.errors import InputError
+    from server.workers import serve_workers
+
+    if args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.config is not None:
+        raise InputError("--workers: more than 1 needs the built-in config (not --config)")
+
+    def on_ready(zids) -> None:
+        print(
+            f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, {args.workers} workers, "
+            f"zid {' '.join(zids)}",
+            flush=True,
+        )
+
+    try:
+        code = _serve_until_signal(lambda stop: serve_workers(args, zenoh_settings, stop, on_ready))
+    except ConnectionError as exc:
+        raise InputError(f"planner service: {exc}") from None
+    print(f"occtrack planner service stopped: {args.workers} workers", file=sys.stderr, flush=True)
+    return code

@@ -27,26 +27,24 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from server.config import ZenohSettings
-from server.deadline import planning_budget_ms
+from server.deadline import DeadlineWatch, ReplyOnce, peek_deadline_ms, planning_budget_ms
 from server.jobs import Job, JobKind, JobQueues
 from server.keys import (
-    DEFAULT_PREFIX,
     PREFIX_PATTERN,
     TEAM_PATTERN,
     TeamLeaf,
     every_team_key,
-    is_prefix,
     team_key,
     team_of,
 )
+from server.measurement_mode import MeasurementMode
+from server.planner_settings import ServiceSettings, ServiceStats
 from server.schema import (
-    DEFAULT_MAX_PAYLOAD_BYTES,
     ENCODING,
     PlanReply,
     PlanRequest,
@@ -54,8 +52,11 @@ from server.schema import (
     check_encoding,
     decode_plan_request,
 )
-from server.service_base import ErrorCounts, ZenohService, quietly
+from server.service_base import ZenohService, quietly
+from server.shard_service import ShardMember
+from server.state import StateStore
 from server.team_cache import TeamCache, default_method
+from server.team_release import TeamRelease
 
 log = logging.getLogger("occtrack.server.planner")
 
@@ -72,48 +73,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class ServiceSettings:
-    """Behaviour of the planning service (times in s, sizes in bytes)."""
-
-    prefix: str = DEFAULT_PREFIX
-    idle_release_s: float = 300.0  # s without traffic before a team's planner and token go
-    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # bytes; larger requests get too_large
-    max_teams: int = 64  # teams served at once; a new team beyond gets busy
-    max_queued_queries: int = 256  # queries waiting for the worker; beyond, busy
-    max_queued_measurements: int = 1024  # measurement messages waiting per team; beyond, busy
-    seed: int = 0  # seed of the random generator handed to each team's planner
-
-    def __post_init__(self) -> None:
-        from occtrack.errors import InputError
-
-        if not is_prefix(self.prefix):
-            raise InputError(
-                f"--prefix: {self.prefix!r} must be key chunks of letters, digits, '_', '.', '-' separated by '/'"
-            )
-        if not self.idle_release_s > 0:
-            raise InputError(f"--idle-release: must be > 0 s, got {self.idle_release_s}")
-        for name in ("max_payload_bytes", "max_teams", "max_queued_queries", "max_queued_measurements"):
-            if getattr(self, name) < 1:
-                raise InputError(f"{name}: must be >= 1, got {getattr(self, name)}")
-
-
-@dataclass
-class ServiceStats(ErrorCounts):
-    """Counters, read by tests and printed at shutdown (``errors``: by code)."""
-
-    queries: int = 0
-    replies: int = 0
-    beliefs: int = 0
-    beliefs_dropped: int = 0
-    cmds: int = 0
-    teams_released: int = 0
-    measurements: int = 0  # measurement messages received
-    measurements_fused: int = 0
-    estimates: int = 0
-
-
-class PlannerService(ZenohService):
+class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
     """One Zenoh session serving any number of teams. Use as a context manager."""
 
     worker_name = "occtrack-planner-worker"
@@ -125,12 +85,30 @@ class PlannerService(ZenohService):
         super().__init__(zenoh_settings, ServiceStats())
         self.settings = settings
         self._jobs = JobQueues(settings.max_queued_queries, settings.max_queued_measurements)
-        self._teams = TeamCache(self._open_team, self.stats, settings.max_teams, settings.idle_release_s, settings.seed)
+        self._teams = TeamCache(
+            self._open_team,
+            self.stats,
+            settings.max_teams,
+            settings.idle_release_s,
+            settings.seed,
+            settings.evict_idle_s,
+        )
+        self._watch = DeadlineWatch(self._answer_at_deadline)
+        self._state = (
+            None
+            if settings.state_path is None
+            else StateStore(settings.state_path, settings.prefix, settings.state_interval_s)
+        )
 
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> PlannerService:
-        super().start()
+        self._watch.start()
+        try:
+            super().start()
+        except BaseException:
+            self._watch.close()
+            raise
         log.info("planner service on %s (zid %s)", self.settings.prefix, self._session.zid())
         return self
 
@@ -139,18 +117,26 @@ class PlannerService(ZenohService):
 
     def _declare(self) -> None:
         prefix, session = self.settings.prefix, self._session
+        self._declare_membership()  # before serving: know the other instances first
         self._keep(session.declare_queryable(every_team_key(prefix, TeamLeaf.PLAN), self._on_query))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.BELIEF), self._on_belief))
         self._keep(session.declare_subscriber(every_team_key(prefix, TeamLeaf.MEASUREMENTS), self._on_measurements))
+        release = every_team_key(prefix, TeamLeaf.RELEASE)
+        self._keep(session.declare_subscriber(release, lambda sample: self._on_release(sample.key_expr, None)))
+        self._keep(session.declare_queryable(release, lambda query: self._on_release(query.key_expr, query)))
 
     def _wake(self) -> None:
         self._jobs.close()
 
     def _drain(self) -> None:
+        self._watch.close()
         for job in self._jobs.drain():
             stopped = SchemaError("shutting_down", "the planner service stopped before planning this request")
-            self._reply_error(job.query, stopped)
+            if job.answer is None or job.answer.claim():
+                self._reply_error(job.query, stopped)
         self._teams.release_all()
+        if self._state is not None:
+            self._state.close()
 
     def _open_team(self, name: str) -> tuple[Any, Any]:
         import zenoh
@@ -178,6 +164,10 @@ class PlannerService(ZenohService):
         try:
             self.stats.queries += 1
             team = team_of(self.settings.prefix, str(query.key_expr), TeamLeaf.PLAN)
+            if not self.owns(team):  # another instance answers: finalise without a reply
+                self.stats.not_owned += 1
+                quietly(query.drop)
+                return
             payload = b"" if query.payload is None else query.payload.to_bytes()
             if query.payload is not None:
                 check_encoding(query.encoding)
@@ -186,7 +176,13 @@ class PlannerService(ZenohService):
                     "too_large",
                     f"payload: {len(payload)} bytes is over the limit of {self.settings.max_payload_bytes} bytes",
                 )
-            self._jobs.put_query(Job(JobKind.QUERY, team, payload, time.monotonic(), query=query))
+            received = time.monotonic()
+            deadline_ms = peek_deadline_ms(payload)
+            answer = None if deadline_ms is None else ReplyOnce()
+            job = Job(JobKind.QUERY, team, payload, received, query=query, answer=answer)
+            self._jobs.put_query(job)
+            if answer is not None:  # answered at the deadline if nothing was sent by then
+                self._watch.watch(received + (deadline_ms - self.settings.deadline_margin_ms / 2) / 1e3, job)
         except SchemaError as exc:
             self._reply_error(query, exc)
         except Exception as exc:  # never let a callback die silently
@@ -196,6 +192,9 @@ class PlannerService(ZenohService):
     def _on_belief(self, sample) -> None:
         try:
             team = team_of(self.settings.prefix, str(sample.key_expr), TeamLeaf.BELIEF)
+            if not self.owns(team):
+                self.stats.not_owned += 1
+                return
             job = Job(JobKind.BELIEF, team, sample.payload.to_bytes(), time.monotonic(), encoding=sample.encoding)
             self.stats.beliefs += 1  # before the worker can plan it: beliefs >= cmds + dropped at any time
             if self._jobs.put_belief(job):
@@ -208,6 +207,9 @@ class PlannerService(ZenohService):
     def _on_measurements(self, sample) -> None:
         try:
             team = team_of(self.settings.prefix, str(sample.key_expr), TeamLeaf.MEASUREMENTS)
+            if not self.owns(team):
+                self.stats.not_owned += 1
+                return
             self.stats.measurements += 1
             job = Job(JobKind.MEASUREMENTS, team, sample.payload.to_bytes(), time.monotonic(), encoding=sample.encoding)
             self._jobs.put_measurements(job)
@@ -223,13 +225,41 @@ class PlannerService(ZenohService):
 
     def _work(self, timeout_s: float) -> None:
         job = self._jobs.next(timeout_s)
-        if isinstance(job, list):
+        if isinstance(job, list) and job[0].kind is JobKind.RELEASE:
+            self._handle_release(job)
+        elif isinstance(job, list):
             self._handle_measurements(job)
         elif job is not None:
             self._handle(job)
         self._teams.release_idle()
+        self._hand_over()
+        if self._state is not None:
+            self._state.flush()
+
+    def _answer_at_deadline(self, job: Job) -> None:
+        """The watch's answer to a query whose deadline came first (see :mod:`server.deadline`)."""
+        started = job.answer.started
+        queued = "" if started is None else f" ({(started - job.received) * 1e3:.1f} ms queued)"
+        where = "waiting in the queue" if started is None else f"planning{queued}"
+        deadline_ms = peek_deadline_ms(job.payload)
+        self.stats.deadline_replies += 1
+        message = f"deadline_ms: {deadline_ms:g} ms came while the request was {where}"
+        self._reply_error(job.query, SchemaError("deadline_exceeded", message))
+        self._note_lateness(job, "deadline_exceeded", deadline_ms)
+
+    def _note_lateness(self, job: Job, outcome: str, deadline_ms: float | None = None) -> None:
+        deadline_ms = peek_deadline_ms(job.payload) if deadline_ms is None else deadline_ms
+        late_ms = (time.monotonic() - job.received) * 1e3 - deadline_ms
+        self.stats.lateness_ms.append((outcome, late_ms))
 
     def _handle(self, job: Job) -> None:
+        if job.answer is not None:
+            if job.answer.answered:  # its deadline came while it waited: not planned at all
+                self.stats.late_plans_dropped += 1
+                return
+            job.answer.started = time.monotonic()
+        if job.kind is JobKind.BELIEF and not self.owns(job.team):  # moved while it waited: the owner plans it
+            return
         try:
             if job.kind is JobKind.BELIEF:
                 check_encoding(job.encoding)
@@ -242,6 +272,9 @@ class PlannerService(ZenohService):
         else:
             error = None
         if job.kind is JobKind.QUERY:
+            if job.answer is not None and not job.answer.claim():  # the watch answered at the deadline
+                self.stats.late_plans_dropped += 1
+                return
             if error is None:
                 try:
                     job.query.reply(self._key(job.team, TeamLeaf.PLAN), reply.encode(), encoding=ENCODING)
@@ -250,66 +283,18 @@ class PlannerService(ZenohService):
                     quietly(job.query.drop)
             else:
                 self._reply_error(job.query, error)
+            if job.answer is not None:
+                self._note_lateness(job, "ok" if error is None else error.code)
         elif error is None:
             self._put_cmd(job.team, reply)
         else:
             self._publish_error(self._key(job.team, TeamLeaf.ERROR), error)
-
-    def _handle_measurements(self, jobs: list[Job]) -> None:
-        """Fuse every message of one team in order, publish the belief after each, then plan
-        once on the final belief with the last good message's options and publish ``cmd``."""
-        from server.measurements import TeamEstimator, decode_measurements
-        from solvers import PLANNERS
-
-        name = jobs[0].team
-        last = None
-        for job in jobs:
-            try:
-                check_encoding(job.encoding)
-                message = decode_measurements(job.payload, self.settings.max_payload_bytes, methods=PLANNERS)
-                team = self._teams.team(name)
-                if team.estimator is None:
-                    team.estimator = TeamEstimator()
-                belief = team.estimator.fuse(message)
-                self.stats.measurements_fused += 1
-                if team.estimate is None:
-                    team.estimate = self._session.declare_publisher(
-                        self._key(name, TeamLeaf.ESTIMATE), encoding=ENCODING
-                    )
-                team.estimate.put(belief.encode())
-                self.stats.estimates += 1
-                last = (message, belief, job.received)
-            except Exception as exc:
-                self._measurement_error(name, exc)
-        if last is None:
-            return
-        message, belief, received = last
-        try:
-            request = PlanRequest(
-                belief.t,
-                belief.quads,
-                belief.target,
-                belief.cov,
-                message.horizon,
-                message.deadline_ms,
-                message.method,
-                message.scenario,
-            )
-            self._put_cmd(name, self.plan_request(name, request, received))
-        except Exception as exc:
-            self._measurement_error(name, exc)
 
     def _put_cmd(self, name: str, reply: PlanReply) -> None:
         team = self._teams.get(name)
         if team is not None:  # gone if a close that stopped waiting for the worker released it
             team.cmd.put(reply.encode())
             self.stats.cmds += 1
-
-    def _measurement_error(self, team: str, exc: Exception) -> None:
-        if not isinstance(exc, SchemaError):
-            log.exception("measurement mode failed", exc_info=exc)
-            exc = SchemaError("internal", f"{type(exc).__name__}: {exc}")
-        self._publish_error(self._key(team, TeamLeaf.ERROR), exc)
 
     def _reply_error(self, query, error: SchemaError) -> None:
         self.stats.count_error(error.code)
@@ -338,7 +323,8 @@ class PlannerService(ZenohService):
         started = time.monotonic()
         planner = self._teams.planner_for(team, request)
         name = getattr(planner, "name", "?")
-        budget = planning_budget_ms(request.deadline_ms, team.base_deadline_ms, received, started, name)
+        margin = self.settings.deadline_margin_ms
+        budget = planning_budget_ms(request.deadline_ms, team.base_deadline_ms, received, started, name, margin)
         if hasattr(planner, "deadline_ms"):
             planner.deadline_ms = budget
         try:
