@@ -34,11 +34,17 @@ class MeasurementMode:
                 team = self._teams.team(name)
                 if team.estimator is None:
                     team.estimator = TeamEstimator()
-                    message = self._resumed(name, message)
+                    message = self._resumed(name, message, team.estimator)
                 belief = team.estimator.fuse(message)
                 self.stats.measurements_fused += 1
                 if self._state is not None:
-                    options = {"method": message.method, "horizon": message.horizon, "scenario": message.scenario}
+                    options = {
+                        "method": message.method,
+                        "horizon": message.horizon,
+                        "scenario": message.scenario,
+                        # The factor the filter learnt on the target's acceleration noise (occtrack.maneuver).
+                        "accel_log_scale": team.estimator.adaptation.log_scale,
+                    }
                     self._state.note(name, belief=belief.encode(), options=options)
                 if team.estimate is None:
                     team.estimate = self._session.declare_publisher(
@@ -70,9 +76,10 @@ class MeasurementMode:
         except Exception as exc:
             self._measurement_error(name, exc)
 
-    def _resumed(self, name: str, message):
+    def _resumed(self, name: str, message, estimator):
         """``message`` for a team this instance has just opened: with the stored belief as its
-        ``init`` when ``--state`` has one and the message brings none (:mod:`server.state`)."""
+        ``init`` when ``--state`` has one and the message brings none (:mod:`server.state`);
+        ``estimator`` resumes the stored factor on the target's acceleration noise."""
         import dataclasses
 
         from server.schema import decode_plan_request
@@ -85,6 +92,7 @@ class MeasurementMode:
             raise SchemaError(
                 "out_of_order", f"t: {float(message.t)!r} is not after the stored belief's t = {float(belief.t)!r}"
             )
+        estimator.resume_log_scale = float(stored["options"].get("accel_log_scale", 0.0) or 0.0)
         self.stats.teams_resumed += 1
         log.info("team %s resumes from its stored belief at t = %g", name, belief.t)
         return dataclasses.replace(message, init=belief)

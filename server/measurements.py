@@ -192,6 +192,9 @@ class TeamEstimator:
         self.t: float | None = None
         self.fused = 0  # messages fused
         self.adaptation = None  # occtrack.maneuver.ManeuverAdaptation of the target's acceleration noise
+        #: The adaptation's ``log_scale`` to start from with the next ``init`` (a team resumed from
+        #: a stored belief, which carries its learnt factor; 0: the stated noise).
+        self.resume_log_scale = 0.0
 
     def fuse(self, message: MeasurementMessage) -> PlanRequest:
         """Apply one message; returns the belief after it (``SchemaError`` on a bad message,
@@ -222,7 +225,7 @@ class TeamEstimator:
         fresh = ManeuverAdaptation(ManeuverSettings.from_scenario(scenario))
         if message.init is not None:
             mean, cov = message.init.mean, np.array(message.init.cov)
-            adaptation = fresh
+            adaptation = replace(fresh, log_scale=self.resume_log_scale)
         elif self.mean is None or key != self.model_key:
             mean, cov = default_belief(scenario, model)
             adaptation = fresh
@@ -260,7 +263,7 @@ class TeamEstimator:
             )
         self.model, self.scenario, self.model_key = model, scenario, key
         self.mean, self.cov, self.t = mean, cov, message.t
-        self.adaptation = adaptation
+        self.adaptation, self.resume_log_scale = adaptation, 0.0
         self.fused += 1
         return self.belief()
 

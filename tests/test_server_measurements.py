@@ -123,3 +123,40 @@ def test_default_initial_belief_and_out_of_order_errors():
             assert codes == ["out_of_order", "out_of_range", "bad_version"], list(stream.errors)
             stream.put(measurement_message(0.1, [], u=np.zeros(9)))
             assert stream.get_estimate(timeout=10.0).t == 0.1
+
+
+def test_a_resumed_team_keeps_its_learnt_acceleration_factor():
+    """A team resumed from a stored belief (``init``) with the stored ``log_scale`` continues
+    exactly as the estimator that never stopped, factor included (server --state)."""
+    from server.measurements import TeamEstimator
+
+    scenario, model, messages = synthetic_run(steps=14, seed=3)
+    rng = np.random.default_rng(7)
+
+    # A target that jinks: large observation offsets make the NIS exceed its mean.
+    def jink(label, z):
+        return z + (rng.normal(0.0, 0.3, 3) if label.endswith("target") else 0.0)
+
+    messages = [(t, u, [(label, jink(label, z)) for label, z in obs]) for t, u, obs in messages]
+    mean0, cov0 = default_belief(scenario, model)
+    mean0[9:] = [0.3, 0.1, 0.2, 0.0]
+    encoded = None  # the default scenario (synthetic_run uses figure8, whose model is the default)
+    whole = TeamEstimator()
+    whole.fuse(measurement_message(0.0, [], init=(mean0, cov0), method="chain", scenario=encoded))
+    for t, u, obs in messages[:7]:
+        belief = whole.fuse(measurement_message(t, obs, u=u, method="chain", scenario=encoded))
+    assert whole.adaptation.log_scale > 0.0
+    resumed = TeamEstimator()
+    resumed.resume_log_scale = whole.adaptation.log_scale
+    first = messages[7]
+    start = np.concatenate([belief.quads.reshape(-1), belief.target])
+    resumed.fuse(
+        measurement_message(first[0], first[2], u=first[1], init=(start, belief.cov), method="chain", scenario=encoded)
+    )
+    whole.fuse(measurement_message(first[0], first[2], u=first[1], method="chain", scenario=encoded))
+    for t, u, obs in messages[8:]:
+        a = whole.fuse(measurement_message(t, obs, u=u, method="chain", scenario=encoded))
+        b = resumed.fuse(measurement_message(t, obs, u=u, method="chain", scenario=encoded))
+        np.testing.assert_allclose(b.cov, a.cov, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.target, a.target, rtol=0, atol=1e-12)
+    assert resumed.adaptation.log_scale == whole.adaptation.log_scale
