@@ -74,10 +74,14 @@ class EstimatorStats(ErrorCounts):
 
 
 def load_team(meta_path: Path, map_path: Path):
-    """``(DatasetMeta, {landmark id: (x, y)})`` from ``meta.json`` and ``landmarks.csv``."""
+    """``(DatasetMeta, {landmark id: (x, y)})`` from ``meta.json`` and ``landmarks.csv``.
+
+    The object keys of ``meta.json`` may be left out, as for a localisation-only dataset: they
+    then take the dataset reader's defaults (the object anywhere in the field, its documented
+    acceleration std), and object observations that do arrive are fused with those priors."""
     from occtrack.pfuclt.dataset import read_meta, read_table
 
-    meta = read_meta(Path(meta_path))
+    meta = read_meta(Path(meta_path), with_object=False)
     table = read_table(Path(map_path), "landmarks.csv")
     landmarks = {int(i): (float(x), float(y)) for i, x, y in zip(table["id"], table["x"], table["y"], strict=True)}
     return meta, landmarks

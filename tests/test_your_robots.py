@@ -272,3 +272,31 @@ def test_the_scenario_of_the_page_runs(tmp_path, monkeypatch):
     assert main(["simulate", "my_lab.toml", "--method", "hover", "--steps", "3", "--quiet"]) == 0
     summary = json.loads((tmp_path / "runs" / "my_lab_hover" / "summary.json").read_text())
     assert summary["scenario"] == "my_lab"
+
+
+def test_the_estimator_service_takes_a_meta_json_without_object_keys(tmp_path):
+    """`serve estimator --meta` on a localisation-only team: the object keys take the reader's
+    defaults (the object anywhere in the field), a present key is still validated."""
+    import pytest
+
+    from occtrack.errors import InputError
+    from occtrack.pfuclt.dataset import OBJECT_META_KEYS, read_meta
+    from server.estimator_settings import load_team
+
+    meta = {
+        "robots": [7, 9],
+        "field": [-1.0, 3.0, 0.0, 2.0],
+        "odometry_noise": {"7": [0.0002, 0.01, 0.01, 1e-06], "9": [0.0002, 0.01, 0.01, 1e-06]},
+        "initial_poses": {"7": [0, 0, 0], "9": [1, -1, 1.5708]},
+        "initial_pose_std": [0.05, 0.05, 0.02],
+    }
+    assert not set(OBJECT_META_KEYS) & set(meta)
+    meta_path, map_path = tmp_path / "meta.json", tmp_path / "landmarks.csv"
+    map_path.write_text("id,x,y\n1,0.5,0.5\n2,2.0,1.5\n")
+    meta_path.write_text(json.dumps(meta))
+    loaded, landmarks = load_team(meta_path, map_path)
+    assert loaded.robots == (7, 9) and landmarks == {1: (0.5, 0.5), 2: (2.0, 1.5)}
+    assert loaded == read_meta(meta_path, with_object=False)
+    meta_path.write_text(json.dumps({**meta, "target_accel_std": -1.0}))
+    with pytest.raises(InputError, match="target_accel_std"):
+        load_team(meta_path, map_path)
