@@ -74,12 +74,18 @@ class ManeuverAdaptation:
 
 
 def innovation_nis(
-    model: TeamModel, mean: np.ndarray, cov: np.ndarray, measurement: Measurement, z: np.ndarray
+    model: TeamModel,
+    mean: np.ndarray,
+    cov: np.ndarray,
+    measurement: Measurement,
+    z: np.ndarray,
+    variance: float | None = None,
 ) -> float:
     """``nu^T S^-1 nu`` over the planar components (x, y) of observation ``z``, with
     ``S = H Sigma H^T + R`` (Eqs. 5a-5b, delta = 1)."""
     H = measurement.H[:2]
-    variance = model.measurement_variance(mean, measurement)
+    if variance is None:
+        variance = model.measurement_variance(mean, measurement)
     S = H @ cov @ H.T + variance * np.eye(2)
     nu = z[:2] - H @ mean
     return float(nu @ np.linalg.solve(S, nu))
@@ -109,9 +115,12 @@ def update_adapted(
     adaptation: ManeuverAdaptation | None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. 5a-5c for an observed ``z``; a target measurement's NIS first feeds ``adaptation``."""
-    if adaptation is not None and measurement.body == TARGET:
-        adaptation.observe(innovation_nis(model, mean, cov, measurement, z))
-    return update(model, mean, cov, measurement, 1.0, z)
+    if adaptation is None or measurement.body != TARGET:
+        return update(model, mean, cov, measurement, 1.0, z)
+    # R at the prior mean, as update() evaluates it (Eq. 5f), computed once for both.
+    variance = model.measurement_variance(mean, measurement)
+    adaptation.observe(innovation_nis(model, mean, cov, measurement, z, variance))
+    return update(model, mean, cov, measurement, 1.0, z, noise_variance=variance)
 
 
 __all__ = [

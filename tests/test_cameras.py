@@ -16,6 +16,7 @@ from solvers import make_planner
 from solvers.problem import planning_problem, spec_from_scenario
 from solvers.pruning import full_active_set
 from solvers.structured import StructuredProblem
+from tests.conftest import assert_structured_matches_full
 
 MIXED = {
     "quadrotors": {
@@ -103,12 +104,7 @@ def test_the_structured_problem_groups_measurements_by_camera():
     mean = _state(spec.model, [[0.0, 0.0, 2.0], [0.5, 0.0, 2.5], [-0.5, 0.0, 1.5]], [0.2, 0.1])
     cov = np.eye(spec.model.layout.dim) * 0.01
     structured = StructuredProblem(spec, mean, cov, 5.0, 0.05, full_active_set(spec.model))
-    for _ in range(3):
-        w = rng.uniform(-1, 1, problem.n_controls)
-        f, g = problem.cost_and_gradient(w, problem.parameters(mean, cov, 5.0, 0.05))
-        f2, g2 = structured.cost_and_gradient(w)
-        assert f2 == pytest.approx(float(f), rel=1e-10)
-        np.testing.assert_allclose(g2, np.asarray(g).ravel(), rtol=1e-8, atol=1e-8 * np.abs(g2).max())
+    assert_structured_matches_full(problem, structured, mean, cov, rng)
 
 
 @pytest.mark.parametrize(

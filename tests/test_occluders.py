@@ -22,6 +22,7 @@ from occtrack.visibility import signed_distance_function, signed_distances_numer
 from solvers.problem import planning_problem, spec_from_scenario
 from solvers.pruning import full_active_set
 from solvers.structured import StructuredProblem
+from tests.conftest import assert_structured_matches_full
 
 VIEW = ViewGeometry(math.tan(0.5), math.tan(0.4), 0.05, 10.0)
 RADIUS = 0.15
@@ -175,12 +176,7 @@ def test_the_structured_problem_has_the_static_occluders_too():
     mean[9:] = [1.45, 0.0, 0.5, 0.2]
     cov = np.eye(spec.model.layout.dim) * 0.01
     structured = StructuredProblem(spec, mean, cov, 5.0, 0.05, full_active_set(spec.model), compiled=False)
-    for _ in range(3):
-        w = rng.uniform(-1, 1, problem.n_controls)
-        f, g = problem.cost_and_gradient(w, problem.parameters(mean, cov, 5.0, 0.05))
-        f2, g2 = structured.cost_and_gradient(w)
-        assert f2 == pytest.approx(float(f), rel=1e-10)
-        np.testing.assert_allclose(g2, np.asarray(g).ravel(), rtol=1e-8, atol=1e-8 * np.abs(g2).max())
+    assert_structured_matches_full(problem, structured, mean, cov, rng)
 
 
 @pytest.mark.parametrize(
