@@ -71,8 +71,6 @@ class MeasurementMode:
             )
             reply = self.plan_request(name, request, received)
             self._put_cmd(name, reply)
-            if self._state is not None:
-                self._state.note(name, plan=reply.encode())
         except Exception as exc:
             self._measurement_error(name, exc)
 
@@ -85,7 +83,7 @@ class MeasurementMode:
         from server.schema import decode_plan_request
 
         stored = self._state.load(name) if self._state is not None and message.init is None else None
-        if stored is None:
+        if stored is None or stored["belief"] is None:
             return message
         belief = decode_plan_request(stored["belief"], None)
         if message.t <= belief.t:

@@ -24,6 +24,7 @@ undeclares everything, answers queued queries with ``shutting_down`` and closes 
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -322,6 +323,8 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
             self._teams.reset_planner(team, request.seed)
         started = time.monotonic()
         planner = self._teams.planner_for(team, request)
+        if team.plans == 0 and self._state is not None:
+            self._resume_warm_start(team_name, planner, request)
         name = getattr(planner, "name", "?")
         margin = self.settings.deadline_margin_ms
         budget = planning_budget_ms(request.deadline_ms, team.base_deadline_ms, received, started, name, margin)
@@ -343,7 +346,7 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
         team.last_used = time.monotonic()
         team.plans += 1
         stats = plan.stats
-        return PlanReply(
+        reply = PlanReply(
             t=request.t,
             u=controls[0],
             plan=controls,
@@ -352,6 +355,29 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
             solve_ms=max(0.0, float(stats.solve_ms)) if np.isfinite(stats.solve_ms) else 0.0,
             target_cov_trace=max(0.0, float(target_cov_trace(team.model, request.cov))),
         )
+        if self._state is not None:
+            self._state.note(team_name, plan=reply.encode())
+        return reply
+
+    def _resume_warm_start(self, team_name: str, planner, request: PlanRequest) -> None:
+        """Warm-start a team's first plan on this instance from its stored plan (``--state``),
+        when that plan is of the same shape and at most a horizon older than ``request``."""
+        resume_from = getattr(planner, "resume_from", None)
+        stored = self._state.load(team_name)
+        if resume_from is None or stored is None or stored["plan"] is None:
+            return
+        try:
+            previous = PlanReply.from_object(json.loads(stored["plan"]))
+            scenario = request.build_scenario()
+            age = request.t - previous.t
+            if not 0 < age <= scenario.planner.horizon * scenario.dt + 1e-9:
+                return
+            resume_from(previous.plan)
+        except (ValueError, SchemaError) as exc:  # another shape or settings: plan from scratch
+            log.info("team %s: the stored plan is not used (%s)", team_name, exc)
+            return
+        self.stats.warm_starts_resumed += 1
+        log.info("team %s resumes its planner from the stored plan of t = %g", team_name, previous.t)
 
 
 def serve(

@@ -61,6 +61,7 @@ class ServiceStats(ErrorCounts):
     releases: int = 0  # release messages and queries received
     not_owned: int = 0  # messages and queries left to the instance owning their team (sharding)
     teams_resumed: int = 0  # teams opened from their stored belief (--state)
+    warm_starts_resumed: int = 0  # team planners started from their stored plan (--state)
     teams_handed_over: int = 0  # served teams released because another instance owns them now
     deadline_replies: int = 0  # deadline_exceeded answered by the watch at a query's deadline
     late_plans_dropped: int = 0  # queries answered by the watch, then skipped or their plan dropped

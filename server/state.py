@@ -1,13 +1,14 @@
 """``occtrack serve planner --state PATH``: team state that survives a restart or a failover.
 
 An SQLite database (standard library, WAL journal, so that the worker processes of
-``--workers`` and the instances of one machine can share it) with one row per team in
-measurement mode: its newest belief (the ``estimate`` message, belief schema), the options of
-the newest message (``method``, ``horizon``, ``scenario``) and the newest plan reply (``cmd``).
-The worker writes the rows that changed every ``interval_s`` (default 0.5 s) and on shutdown
-or handover; an instance that opens a team (after a restart, or taking it over) and finds a
-row resumes from that belief instead of the default one: the next message needs no ``init``.
-A ``release`` deletes the team's row.
+``--workers`` and the instances of one machine can share it) with one row per team: its newest
+plan reply (``cmd``), and in measurement mode also its newest belief (the ``estimate``
+message, belief schema) and the options of the newest message (``method``, ``horizon``,
+``scenario``). The worker writes the rows that changed every ``interval_s`` (default 0.5 s)
+and on shutdown or handover. An instance that opens a team (after a restart, or taking it
+over) and finds a row resumes from it: a measurement-mode team from the stored belief instead
+of the default one (the next message needs no ``init``), and every team's planner from the
+stored plan as its warm start. A ``release`` deletes the team's row.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class StateStore:
         self.writes = 0  # rows written
 
     def load(self, team: str) -> dict | None:
-        """The stored state of ``team`` (``{"belief": bytes, "options": {...}, "plan": bytes | None}``)."""
+        """The stored state of ``team`` (``{"belief": bytes | None, "options": {...}, "plan": bytes | None}``)."""
         with self._lock:
             return self._load(team)
 
@@ -55,7 +56,7 @@ class StateStore:
             return None
         state = json.loads(row[0])
         return {
-            "belief": state["belief"].encode(),
+            "belief": state["belief"].encode() if state.get("belief") else None,
             "options": state.get("options", {}),
             "plan": state["plan"].encode() if state.get("plan") else None,
         }
@@ -80,11 +81,11 @@ class StateStore:
                 return
             rows = []
             for team, state in self._dirty.items():
-                if state["belief"] is None:
+                if state["belief"] is None and state["plan"] is None:
                     continue
                 text = {
                     "version": 1,
-                    "belief": state["belief"].decode(),
+                    "belief": state["belief"].decode() if state["belief"] else None,
                     "options": state["options"],
                     "plan": state["plan"].decode() if state["plan"] else None,
                 }

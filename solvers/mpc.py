@@ -139,6 +139,18 @@ class BeliefSpacePlanner:
         shifted[size - b :, size - b :] = B[size - b :, size - b :]
         return shifted
 
+    def resume_from(self, controls: np.ndarray) -> None:
+        """Start the next plan from ``controls`` (h, n, 3) m/s, a plan made for this team before
+        (by another instance, or before a restart: ``serve planner --state``), as if this planner
+        had made it: the next plan starts from it shifted by one step."""
+        controls = np.asarray(controls, dtype=float)
+        shape = (self.spec.horizon, self.spec.model.layout.n_quads, 3)
+        if controls.shape != shape:
+            raise ValueError(f"plan: expected controls of shape {shape}, got {controls.shape}")
+        self._w = np.clip(controls.ravel(), self.lower, self.upper)
+        self._hessian = None
+        self._lam_x = np.zeros(self.n_controls)
+
     def warm_start(self) -> np.ndarray:
         """The starting point of the next plan: the previous plan shifted by one step."""
         return np.clip(self._shift(self._w), self.lower, self.upper)

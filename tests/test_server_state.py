@@ -109,3 +109,67 @@ def test_store_writes_on_interval_reads_back_and_forgets(tmp_path):
     again.forget("a")
     assert again.load("a") is None
     again.close()
+
+
+def plan_requests(count, t0=0.0):
+    from server.schema import PlanRequest
+    from server.testing import sample_belief
+
+    return [
+        PlanRequest.from_belief(*sample_belief(3, seed), t=round(t0 + 0.1 * seed, 10), method="ours")
+        for seed in range(count)
+    ]
+
+
+def test_a_restarted_service_warm_starts_a_team_from_its_stored_plan(tmp_path, monkeypatch):
+    """Plan queries (no measurement mode): the second instance's first plan for the team starts
+    from the first instance's last plan (the stored ``cmd``), not from zero; a plan older than a
+    horizon is not used."""
+    from server.planner_settings import ServiceSettings
+    from server.testing import running_service
+    from solvers.mpc import BeliefSpacePlanner
+
+    resumed = []
+    original = BeliefSpacePlanner.resume_from
+    monkeypatch.setattr(
+        BeliefSpacePlanner, "resume_from", lambda self, controls: (resumed.append(controls), original(self, controls))
+    )
+    settings = ServiceSettings(state_path=tmp_path / "state.db")
+    requests = plan_requests(6)
+    with running_service(settings) as (_, endpoint), PlannerClient("warm", endpoint, release_on_close=False) as client:
+        replies = [client.plan(request, timeout=60.0) for request in requests[:5]]
+    assert not resumed
+    with running_service(settings) as (service, endpoint), PlannerClient("warm", endpoint) as client:
+        client.plan(requests[5], timeout=60.0)
+        assert service.stats.warm_starts_resumed == 1
+    assert len(resumed) == 1
+    np.testing.assert_array_equal(resumed[0], replies[-1].plan)
+    # The stored row is gone with the release of close(); a fresh row from a plan at t = 0.4 is
+    # too old for a request at t = 5 s (more than the horizon of 2 steps of 0.1 s later).
+    with running_service(settings) as (_, endpoint), PlannerClient("old", endpoint, release_on_close=False) as client:
+        client.plan(requests[4], timeout=60.0)
+    late = plan_requests(1, t0=5.0)[0]
+    with running_service(settings) as (service, endpoint), PlannerClient("old", endpoint) as client:
+        client.plan(late, timeout=60.0)
+        assert service.stats.warm_starts_resumed == 0
+    assert len(resumed) == 1
+
+
+def test_resume_from_sets_the_next_warm_start_to_the_plan_shifted():
+    from occtrack.models import TeamModel
+    from occtrack.scenario import Scenario
+    from solvers import make_planner
+
+    scenario = Scenario()
+    planner = make_planner("ours", scenario, TeamModel.from_scenario(scenario), np.random.default_rng(0))
+    n = scenario.quadrotors.count
+    controls = np.random.default_rng(1).uniform(-0.5, 0.5, size=(scenario.planner.horizon, n, 3))
+    planner.resume_from(controls)
+    shifted = np.concatenate([controls[1:], controls[-1:]]).ravel()
+    np.testing.assert_array_equal(planner.warm_start(), shifted)
+    try:
+        planner.resume_from(controls[:, :1])
+    except ValueError as exc:
+        assert "shape" in str(exc)
+    else:
+        raise AssertionError("a plan of another shape was accepted")
