@@ -1,4 +1,4 @@
-"""``occtrack serve planner | estimator | router``: the Zenoh services (see ``docs/protocol.md``)."""
+"""``occtrack serve planner | estimator | router | agent``: the Zenoh services (see ``docs/protocol.md``)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from occtrack.commands.groups import seed
-from server import bench_command, view_command
+from server import agent_command, bench_command, view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
 
@@ -77,6 +77,7 @@ def register(subparsers) -> None:
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
     _register_router(services)
+    agent_command.register(services, _add_zenoh_options)
     serve.set_defaults(handler=lambda args: _no_service(serve))
     bench_command.register(subparsers)
     view_command.register(subparsers)

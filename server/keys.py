@@ -1,5 +1,7 @@
 """Key expressions of the occtrack services, shared by the services and their clients.
 
+Decentralised agents (``occtrack serve agent``): ``<prefix>/<team>/agent/<i>/<leaf>`` with an
+:class:`AgentLeaf` and the liveliness token ``<prefix>/<team>/alive/agent/<i>``.
 Planning service (``docs/protocol.md``): ``<prefix>/<team>/<leaf>`` with a :class:`TeamLeaf`,
 e.g. ``occtrack/team1/plan``. Estimation service: ``<prefix>/<team>/robot/<id>/<leaf>`` with a
 :class:`RobotLeaf`, e.g. ``occtrack/team1/robot/2/odom``. A team name is one key chunk
@@ -29,6 +31,13 @@ class TeamLeaf(StrEnum):
     ERROR = "error"
     ALIVE = "alive/planner"  # liveliness token while the team is served
     RELEASE = "release"  # client -> service (put or query): forget the team now
+
+
+class AgentLeaf(StrEnum):
+    """What follows ``<prefix>/<team>/agent/<i>/`` in a key of a decentralised team's agents."""
+
+    PLAN = "plan"  # agent i -> its teammates: each best response (server/agent_schema.py)
+    CMD = "cmd"  # agent i -> its quadrotor (or the simulator): the control to execute
 
 
 class RobotLeaf(StrEnum):
@@ -86,3 +95,27 @@ def robot_base(prefix: str, team: str) -> str:
 def robot_key(prefix: str, team: str, robot: int | str, leaf: RobotLeaf) -> str:
     """``<prefix>/<team>/robot/<robot>/<leaf>``; ``robot`` is an id or ``"*"`` (every robot)."""
     return f"{robot_base(prefix, team)}/{robot}/{leaf}"
+
+
+def agent_key(prefix: str, team: str, agent: int | str, leaf: AgentLeaf) -> str:
+    """``<prefix>/<team>/agent/<agent>/<leaf>``; ``agent`` is an index or ``"*"`` (every agent)."""
+    return f"{prefix}/{team}/agent/{agent}/{leaf}"
+
+
+def agent_alive_key(prefix: str, team: str, agent: int | str) -> str:
+    """``<prefix>/<team>/alive/agent/<agent>``: agent ``agent``'s liveliness token (``"*"``: all)."""
+    return f"{prefix}/{team}/alive/agent/{agent}"
+
+
+def agent_of(key: str) -> int:
+    """The index ``i`` of a key ``.../agent/<i>/<leaf>`` or ``.../alive/agent/<i>``; :class:`SchemaError`
+    ``bad_key`` if that chunk is not a decimal index below 64."""
+    chunks = str(key).split("/")
+    try:
+        where = len(chunks) - 1 - chunks[::-1].index("agent")
+        text = chunks[where + 1]
+    except (ValueError, IndexError):
+        text = ""
+    if not (text.isdigit() and text.isascii() and len(text) <= 2 and int(text) < 64):
+        raise SchemaError("bad_key", f"key expression: {str(key)[:120]!r} does not name an agent index 0 to 63")
+    return int(text)

@@ -17,6 +17,11 @@ then drops the team's planner (its warm start) and builds a fresh one whose rand
 the simulator's ``planner_rng(seed)``, exactly as the in-process ``make_planner(method,
 scenario, model, planner_rng(seed))``. Each :class:`RemotePlanner` also uses its own team
 name (``sim-<random hex>`` unless given), so two simulators never share a planner.
+
+With ``agents=TEAM`` (``simulate --method decentralised --via-zenoh ENDPOINT --agents TEAM``)
+the object made is a :class:`server.agent_client.AgentTeamPlanner` instead: the team's
+``occtrack serve agent`` processes plan, one per quadrotor (this class is the entry point of the
+``zenoh`` planner transport, so the choice is made here).
 """
 
 from __future__ import annotations
@@ -37,6 +42,18 @@ DEFAULT_CONNECT_TIMEOUT_S = 10.0
 class RemotePlanner:
     """Plan over Zenoh; use as a context manager (closes the session)."""
 
+    def __new__(
+        cls, config, method: str, scenario, seed: int | None = None, *args: Any, agents: str | None = None, **kw
+    ):
+        if agents is None:
+            return super().__new__(cls)
+        from occtrack.errors import InputError
+        from server.agent_client import AgentTeamPlanner
+
+        if method != "decentralised":
+            raise InputError(f"--agents: only with --method decentralised (method is {method!r})")
+        return AgentTeamPlanner(config, scenario, agents, seed=seed, **kw)
+
     def __init__(
         self,
         config: ZenohSettings | str | list[str],
@@ -47,6 +64,7 @@ class RemotePlanner:
         prefix: str = "occtrack",
         timeout: float = 30.0,
         connect_timeout: float | None = None,
+        agents: None = None,
     ) -> None:
         from occtrack.scenario import scenario_to_mapping
 

@@ -221,12 +221,23 @@ class DecentralisedPlanner:
             view[:, j] = own[agent] if j == agent else self.exchange.assumed(agent, j, step)
         return np.clip(view, -self.max_speed, self.max_speed)
 
+    def step_costs(self, mean: np.ndarray, cov: np.ndarray) -> list:
+        """Eq. 6 at this belief, one cost per slope of the continuation (what every agent builds)."""
+        margin, active = self.core.prepare(mean, cov)
+        return [self.core.cost_function(mean, cov, slope, margin, active) for slope in self.core.slopes]
+
+    def best_response(self, agent: int, view: np.ndarray, costs: list, deadline: float | None = None):
+        """Agent ``agent``'s controls ``(horizon, 3)`` minimising ``costs`` with the rest of the joint
+        controls ``view`` ``(horizon, n, 3)`` held (its own row is the warm start); ``deadline`` is a
+        ``time.perf_counter`` value. Returns the response (``controls``, ``status``, ``iterations``)."""
+        view = np.clip(np.asarray(view, float), -self.max_speed, self.max_speed)
+        return self._best_response(agent, view.reshape(-1), costs, deadline)
+
     def _plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         started, cpu_started = time.perf_counter(), time.thread_time()
         step = int(round(t / self.spec.model.dt))
         self.exchange.deliver(step)
-        margin, active = self.core.prepare(mean, cov)
-        costs = [self.core.cost_function(mean, cov, slope, margin, active) for slope in self.core.slopes]
+        costs = self.step_costs(mean, cov)
         agent_ms = np.full(self.n, (time.perf_counter() - started) * 1e3)
         agent_cpu = np.full(self.n, (time.thread_time() - cpu_started) * 1e3)
         own = np.clip(shifted(self._own.swapaxes(0, 1), step - self._own_step), -self.max_speed, self.max_speed)

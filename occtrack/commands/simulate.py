@@ -90,6 +90,13 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         metavar="STEPS",
         help="steps, >= 0, before an announced plan reaches the teammates (default: planner.plan_delay)",
     )
+    team.add_argument(
+        "--agents",
+        default=None,
+        metavar="TEAM",
+        help="with --via-zenoh: the quadrotors are planned by `occtrack serve agent --team TEAM --quad I` "
+        "processes, one per quadrotor, instead of a planning service (docs/protocol.md)",
+    )
     viz = parser.add_argument_group(
         "recording and live view (docs/visualisation.md; needs the viz extra: pip install 'occtrack[viz]')"
     )
@@ -121,6 +128,10 @@ def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     method = args.method or scenario.planner.method
     scenario = with_team_options(scenario, method, args)
+    if args.agents is not None and args.via_zenoh is None:
+        raise InputError("--agents: only with --via-zenoh ENDPOINT (the router the agents are connected to)")
+    if args.agents is not None and method != "decentralised":
+        raise InputError(f"--agents: only with --method decentralised (method is {method!r})")
     out = args.out or Path("runs") / f"{scenario.name}_{method}"
     summary = simulate_runs(
         scenario,
@@ -134,6 +145,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         via_zenoh=args.via_zenoh,
         overwrite=args.overwrite,
         viz=viz,
+        agents=args.agents,
     )
     print(
         f"{scenario.name} / {method}: {args.runs} run(s), mean error {summary['mean_error_m']:.4f} m "
@@ -215,11 +227,14 @@ def simulate_runs(
     via_zenoh: str | None = None,
     overwrite: bool = False,
     viz=None,
+    agents: str | None = None,
 ) -> dict:
     """Run and record ``runs`` simulations; returns the summary written to ``out/summary.json``.
     With ``via_zenoh`` (an endpoint), plan through the planning service there (the planner
     transport ``zenoh`` of the entry-point group ``occtrack.planner_transports``). With ``viz``
-    (:class:`occtrack.recording.session.VizSettings`), record the runs to MCAP and/or serve them live."""
+    (:class:`occtrack.recording.session.VizSettings`), record the runs to MCAP and/or serve them live.
+    With ``agents`` (a team name, with ``via_zenoh``), the quadrotors are planned by that team's agent
+    processes (``occtrack serve agent``)."""
     from tqdm import tqdm
 
     from occtrack.errors import InputError, RemotePlanningError
@@ -255,7 +270,8 @@ def simulate_runs(
                     log = simulate(scenario, planner, run_seed, steps, lambda _: bar.update(), observer)
                 else:
                     try:
-                        with remote_planner(via_zenoh, method, scenario, seed=run_seed) as planner:
+                        extra = {} if agents is None else {"agents": agents}
+                        with remote_planner(via_zenoh, method, scenario, seed=run_seed, **extra) as planner:
                             log = simulate(scenario, planner, run_seed, steps, lambda _: bar.update(), observer)
                     except (ConnectionError, RemotePlanningError) as exc:
                         raise InputError(f"--via-zenoh {via_zenoh}: {exc}") from None
