@@ -30,6 +30,15 @@ def register(services, add_zenoh_options) -> None:
         help="longest wait for the live teammates' plans of one round, ms (default 500)",
     )
     add_zenoh_options(agent, DEFAULT_ENDPOINT)
+    for action in agent._actions:  # the agent's default session differs from the services'
+        if action.dest == "config":
+            action.help = "Zenoh config file; replaces the safe default (client of the router, no scouting) entirely"
+        elif action.dest == "listen":
+            action.help = "listen endpoint (repeatable; default none: a client of the router)"
+        elif action.dest == "connect":
+            action.help = f"router to connect to (repeatable; default {DEFAULT_ENDPOINT})"
+        elif action.dest == "mode":
+            action.help = "session mode (default client; peer: with --listen or --connect, for a two-agent team)"
     agent.set_defaults(handler=run_agent)
 
 
@@ -74,7 +83,8 @@ def run_agent(args: argparse.Namespace) -> int:
     errors = ", ".join(f"{code} {count}" for code, count in sorted(stats.errors.items())) or "none"
     print(
         f"occtrack agent stopped: {stats.beliefs} beliefs ({stats.beliefs_dropped} dropped as stale), "
-        f"{stats.cmds} cmds, errors: {errors}",
+        f"{stats.cmds} cmds, {stats.plans_heard} plans heard ({stats.bad_plans} bad), "
+        f"{stats.round_timeouts} rounds timed out, errors: {errors}",
         file=sys.stderr,
         flush=True,
     )

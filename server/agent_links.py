@@ -151,10 +151,12 @@ class ZenohPlanLinks:
 
     def announce(self, step: int, round_: int, controls: np.ndarray, positions: np.ndarray) -> None:
         message = AgentPlan(step * self.dt, self.agent, round_, controls, positions)
+        if self._stopping.is_set():
+            return
         try:
             self._publisher.put(message.encode())
         except Exception:  # a closing session: the step's plan is simply not heard
-            log.warning("plan of step %d round %d not sent", step, round_, exc_info=True)
+            log.info("plan of step %d round %d not sent (closing)", step, round_)
 
     def _missing(self, step: int, round_: int) -> list[int]:
         out = []

@@ -74,6 +74,9 @@ class AgentStats(ErrorCounts):
     beliefs: int = 0
     beliefs_dropped: int = 0  # replaced by a newer one before planning
     cmds: int = 0
+    plans_heard: int = 0  # teammates' plans received
+    bad_plans: int = 0  # ... of which refused
+    round_timeouts: int = 0  # rounds that went ahead without every live teammate's plan
 
 
 class AgentService(ZenohService):
@@ -119,7 +122,10 @@ class AgentService(ZenohService):
             self.links.wake()
 
     def _drain(self) -> None:
-        pass
+        if self.links is not None:
+            links = self.links
+            self.stats.plans_heard, self.stats.bad_plans = links.plans_heard, links.bad_plans
+            self.stats.round_timeouts = links.round_timeouts
 
     def _on_belief(self, sample) -> None:
         try:
@@ -199,6 +205,8 @@ class AgentService(ZenohService):
         )
         encoded = command.encode()
         self._last = (payload, encoded)
+        if self._stopping.is_set():
+            return  # closing: the publisher may be gone already
         self._cmd.put(encoded)
         self.stats.cmds += 1
         log.debug("t %.2f: cmd after %.1f ms", request.t, (time.perf_counter() - started) * 1e3)

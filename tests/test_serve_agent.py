@@ -117,6 +117,20 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                     used = teammates[k][j][1]
                     assert used is not None and used[0] >= (k - 1) * scenario.dt - 1e-9, (k, j, used)
             assert errors.max() < 0.25
+            # The same team from the command line: `simulate --via-zenoh ENDPOINT --agents TEAM`.
+            out = tmp_path / "cli"
+            result = subprocess.run(
+                [sys.executable, "-m", "occtrack", "simulate", "figure8", "--method", "decentralised", "--rounds", "2"]
+                + ["--via-zenoh", endpoint, "--agents", TEAM, "--steps", "4", "--out", str(out), "--quiet"],
+                cwd=ROOT,
+                env={**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")},
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            assert result.returncode == 0, result.stderr
+            rows = np.genfromtxt(out / "run_0.csv", delimiter=",", names=True)
+            assert len(rows) == 4 and all(np.isfinite(rows[f"solve_ms_q{i}"]).all() for i in range(3))
             for i in (0, 1, 2):
                 agents[i].send_signal(signal.SIGTERM)
             for i in (0, 1, 2):
@@ -125,7 +139,7 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
             for process in agents.values():
                 reap(process)
     assert "bad plan" in logs[0].read_text() and "bad belief dropped: not_json" in logs[0].read_text()
-    assert "occtrack agent stopped" in logs[2].read_text()
+    assert "occtrack agent stopped" in logs[2].read_text() and "plans heard" in logs[2].read_text()
 
 
 def test_agent_messages_round_trip_and_refuse_bad_fields():
@@ -164,17 +178,11 @@ def test_agent_messages_round_trip_and_refuse_bad_fields():
         (["simulate", "figure8", "--via-zenoh", "tcp/127.0.0.1:9", "--agents", "t"], "--agents: only with --method"),
     ],
 )
-def test_bad_options_are_one_line_errors(args, message, tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    result = subprocess.run(
-        [sys.executable, "-m", "occtrack", *args, "--out", str(tmp_path / "out")]
-        if args[0] == "simulate"
-        else [sys.executable, "-m", "occtrack", *args],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2, result.stderr
-    assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
+def test_bad_options_are_one_line_errors(args, message, capsys, tmp_path):
+    from occtrack.cli import main
+
+    argv = [*args, "--out", str(tmp_path / "out")] if args[0] == "simulate" else args
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err.splitlines()[-1] and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()
