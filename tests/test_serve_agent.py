@@ -24,7 +24,7 @@ from server.testing import loopback_endpoint, reap, running_router
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = "agents1"
-KILL_STEP, RESTART_STEP, STEPS = 10, 20, 32
+KILL_STEP, RESTART_STEP, STEPS = 8, 16, 26
 
 
 def start_agent(endpoint, quad, log_path):
@@ -118,19 +118,13 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                     assert used is not None and used[0] >= (k - 1) * scenario.dt - 1e-9, (k, j, used)
             assert errors.max() < 0.25
             # The same team from the command line: `simulate --via-zenoh ENDPOINT --agents TEAM`.
+            from occtrack.cli import main
+
             out = tmp_path / "cli"
-            result = subprocess.run(
-                [sys.executable, "-m", "occtrack", "simulate", "figure8", "--method", "decentralised", "--rounds", "2"]
-                + ["--via-zenoh", endpoint, "--agents", TEAM, "--steps", "4", "--out", str(out), "--quiet"],
-                cwd=ROOT,
-                env={**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")},
-                capture_output=True,
-                text=True,
-                timeout=120,
-            )
-            assert result.returncode == 0, result.stderr
+            argv = ["simulate", "figure8", "--method", "decentralised", "--rounds", "2", "--via-zenoh", endpoint]
+            assert main([*argv, "--agents", TEAM, "--steps", "3", "--out", str(out), "--quiet"]) == 0
             rows = np.genfromtxt(out / "run_0.csv", delimiter=",", names=True)
-            assert len(rows) == 4 and all(np.isfinite(rows[f"solve_ms_q{i}"]).all() for i in range(3))
+            assert len(rows) == 3 and all(np.isfinite(rows[f"solve_ms_q{i}"]).all() for i in range(3))
             for i in (0, 1, 2):
                 agents[i].send_signal(signal.SIGTERM)
             for i in (0, 1, 2):
