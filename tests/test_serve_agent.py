@@ -65,10 +65,16 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                 watch = watcher.declare_subscriber(agent_key("occtrack", TEAM, 1, AgentLeaf.PLAN), on_plan)
                 scenario = figure8()
                 with AgentTeamPlanner(endpoint, scenario, TEAM, seed=0, timeout=30.0, connect_timeout=90.0) as team:
-                    # Bad messages first: each is one log line, and the agents keep serving.
-                    watcher.put(agent_key("occtrack", TEAM, 1, AgentLeaf.PLAN), b'{"version": 1, "t": "x"}')
-                    watcher.put(team_key("occtrack", TEAM, TeamLeaf.BELIEF), b"not json")
                     answered, teammates, killed_at = [], [], []
+                    plan_key = agent_key("occtrack", TEAM, 1, AgentLeaf.PLAN)
+                    good = AgentPlan(0.0, 2, 0, np.zeros((2, 3)), np.zeros((2, 3))).encode()
+                    bad_plans = [b'{"version": 1, "t": "x"}', b"\xff", good]  # the last: agent 2's on agent 1's key
+
+                    def send_bad_messages():
+                        # Mid-run, with every route in place: each is one log line, and the agents keep serving.
+                        for payload in bad_plans:
+                            watcher.put(plan_key, payload)
+                        watcher.put(team_key("occtrack", TEAM, TeamLeaf.BELIEF), b"not json")
 
                     def kill_mid_step():
                         # agent 1 has announced its first round of KILL_STEP: the step is under way
@@ -85,6 +91,8 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                         commands = team.last_commands()
                         answered.append({j for j, c in commands.items() if c.t == t})
                         teammates.append({j: c.teammates for j, c in commands.items() if c.t == t})
+                        if k == 2:
+                            send_bad_messages()
                         if k == KILL_STEP - 1:
                             killer.start()
                         if k == RESTART_STEP:
@@ -116,6 +124,7 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                 for j in (0, 2):
                     used = teammates[k][j][1]
                     assert used is not None and used[0] >= (k - 1) * scenario.dt - 1e-9, (k, j, used)
+                assert all(teammates[k][1][j] is not None for j in (0, 2)), (k, teammates[k][1])  # it hears them
             assert errors.max() < 0.25
             # The same team from the command line: `simulate --via-zenoh ENDPOINT --agents TEAM`.
             from occtrack.cli import main
@@ -132,7 +141,10 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
         finally:
             for process in agents.values():
                 reap(process)
-    assert "bad plan" in logs[0].read_text() and "bad belief dropped: not_json" in logs[0].read_text()
+    for i in (0, 2):
+        text = logs[i].read_text()
+        assert text.count("bad plan on occtrack/agents1/agent/1/plan dropped") == len(bad_plans), text
+        assert "agent: is 2 on the key of agent 1" in text and text.count("bad belief dropped: not_json") == 1, text
     assert "occtrack agent stopped" in logs[2].read_text() and "plans heard" in logs[2].read_text()
 
 
