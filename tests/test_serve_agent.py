@@ -134,8 +134,8 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
             assert main([*argv, "--agents", TEAM, "--steps", "3", "--out", str(out), "--quiet"]) == 0
             rows = np.genfromtxt(out / "run_0.csv", delimiter=",", names=True)
             assert len(rows) == 3 and all(np.isfinite(rows[f"solve_ms_q{i}"]).all() for i in range(3))
-            for i in (0, 1, 2):
-                agents[i].send_signal(signal.SIGTERM)
+            for i, sig in ((0, signal.SIGTERM), (1, signal.SIGTERM), (2, signal.SIGINT)):
+                agents[i].send_signal(sig)
             for i in (0, 1, 2):
                 assert agents[i].wait(60.0) == 0, logs[i].read_text()
         finally:
