@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from occtrack.commands.groups import seed
-from server import bench_command, view_command
+from server import bench_command, record_command, view_command
 from server.config import DEFAULT_ENDPOINT
 from server.signals import serve_until_signal as _serve_until_signal
 
@@ -73,6 +73,12 @@ def register(subparsers) -> None:
         metavar="N",
         help="planning processes (default 1; e.g. $(nproc) to use every core): N > 1 runs N workers that share the "
         "teams by the sharding rule, behind a router session of this process on the --listen endpoints",
+    )
+    record_command.add_record_options(
+        planner,
+        "record what each team received and sent for Foxglove: scenes, estimates, commands, solver statistics, "
+        "each team on /<team>/... topics (docs/visualisation.md; needs pip install 'occtrack[viz]'); with --workers "
+        "N > 1 one file per worker, FILE_w<k>.mcap (default: no recording)",
     )
     planner.set_defaults(handler=run_planner)
     _register_estimator(services)
@@ -182,6 +188,12 @@ def _register_estimator(services) -> None:
         help="keep the particle set in the SQLite database PATH (every 1 s and on shutdown) and start from it "
         "after a restart (default: off)",
     )
+    record_command.add_record_options(
+        est,
+        "record what this instance received and sent for Foxglove: the robot messages, the robots, landmarks, "
+        "particles and object after each iteration (docs/visualisation.md; needs pip install 'occtrack[viz]') "
+        "(default: no recording)",
+    )
     _add_zenoh_options(est, DEFAULT_ESTIMATOR_ENDPOINT)
     est.set_defaults(handler=run_estimator)
 
@@ -242,6 +254,7 @@ def run_estimator(args: argparse.Namespace) -> int:
     from server.estimator_service import EstimatorSettings, load_team, serve
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    record_command.check_record_option(args.record, args.overwrite_record)
     meta, landmarks = load_team(args.meta or args.map.parent / "meta.json", args.map)
     settings = EstimatorSettings(
         prefix=args.prefix,
@@ -252,10 +265,15 @@ def run_estimator(args: argparse.Namespace) -> int:
         seed=args.seed,
         latency_s=args.latency,
         state_path=args.state,
+        record=args.record,
+        overwrite_record=args.overwrite_record,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_ESTIMATOR_ENDPOINT)
 
+    started = []
+
     def on_ready(service) -> None:
+        started.append(service)
         print(
             f"occtrack estimator service: robot {args.robot} of team {args.team} ({len(meta.robots)} robots), "
             f"{_where(zenoh_settings)}, zid {service.session.zid()}",
@@ -275,6 +293,7 @@ def run_estimator(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    record_command.print_recording(started)
     return 0
 
 
@@ -285,8 +304,14 @@ def run_planner(args: argparse.Namespace) -> int:
     from server.config import service_settings
     from server.planner_service import ServiceSettings, serve
     from server.schema import DEFAULT_MAX_PAYLOAD_BYTES
+    from server.workers import worker_record_path
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.record is not None and args.workers > 1:  # one file per worker
+        for k in range(args.workers):
+            record_command.check_record_option(worker_record_path(args.record, k), args.overwrite_record)
+    else:
+        record_command.check_record_option(args.record, args.overwrite_record)
     settings = ServiceSettings(
         prefix=args.prefix,
         idle_release_s=args.idle_release,
@@ -295,12 +320,17 @@ def run_planner(args: argparse.Namespace) -> int:
         evict_idle_s=args.evict_idle,
         seed=args.seed,
         state_path=args.state,
+        record=args.record if args.workers == 1 else None,
+        overwrite_record=args.overwrite_record and args.workers == 1,
     )
     zenoh_settings = service_settings(args.config, args.listen, args.connect, args.mode, DEFAULT_PLANNER_ENDPOINT)
     if args.workers != 1:
         return _run_workers(args, settings, zenoh_settings)
 
+    started = []
+
     def on_ready(service) -> None:
+        started.append(service)
         print(
             f"occtrack planner service: prefix {settings.prefix}, {_where(zenoh_settings)}, zid "
             f"{service.session.zid()}",
@@ -320,6 +350,7 @@ def run_planner(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    record_command.print_recording(started)
     return 0
 
 

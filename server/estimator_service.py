@@ -90,6 +90,17 @@ class EstimatorService(ZenohService):
         self._teammate: EstimateMessage | None = None  # newest estimate of another instance of the team
         self._join: EstimateMessage | None = None  # the one a late-joining instance started from
         self._publisher = None
+        self.recording = None  # server.recording_topics.EstimatorRecording with settings.record
+
+    def start(self) -> EstimatorService:
+        s = self.settings
+        if s.record is not None:  # before serving: a refused file stops the start
+            from server.recording import RecordSettings
+            from server.recording_topics import EstimatorRecording
+
+            record = RecordSettings(s.record, s.overwrite_record)
+            self.recording = EstimatorRecording(record, s.prefix, s.team, s.robot, self.meta, self.landmarks)
+        return super().start()
 
     def _make_filter(self, teammate: EstimateMessage | None = None, t0: float | None = None):
         """The filter from the priors of meta.json or, for an instance joining a running stream,
@@ -141,11 +152,16 @@ class EstimatorService(ZenohService):
                 self._teammate = estimate
 
     def _drain(self) -> None:
-        if self._store is not None:
-            if self.stats.iterations:
-                filt = self.filter
-                self._store.save(self.filter.t, self.robot_ids, filt.robots, np.asarray(filt.object_particles), True)
-            self._store.close()
+        try:
+            if self._store is not None:
+                if self.stats.iterations:
+                    filt = self.filter
+                    objects = np.asarray(filt.object_particles)
+                    self._store.save(self.filter.t, self.robot_ids, filt.robots, objects, True)
+                self._store.close()
+        finally:
+            if self.recording is not None:  # after the worker; callbacks are undeclared
+                self.recording.close()
 
     def _wake(self) -> None:
         with self._lock:
@@ -167,7 +183,8 @@ class EstimatorService(ZenohService):
     def _on_sample(self, leaf: RobotLeaf, sample) -> None:
         key = str(sample.key_expr)
         check_encoding(sample.encoding)
-        message = decode_robot_message(leaf, sample.payload.to_bytes(), self.settings.max_payload_bytes)
+        payload = sample.payload.to_bytes()
+        message = decode_robot_message(leaf, payload, self.settings.max_payload_bytes)
         if key != self._key(message.robot, leaf):
             raise SchemaError("bad_key", f"robot: {message.robot} does not match the key {key[:120]!r}")
         if message.robot not in self._index:
@@ -188,6 +205,8 @@ class EstimatorService(ZenohService):
                 self._first_arrival = now
             self._order[message.robot].add(message.seq, message.t, now)
             self._heard[message.robot] = now
+            if self.recording is not None:
+                self.recording.received(str(leaf), message.robot, payload)
             if leaf == SYNC:
                 self._lock.notify()
                 return
@@ -309,7 +328,9 @@ class EstimatorService(ZenohService):
             object_z=np.array([m.values[:3] for _, m in tg]).reshape(-1, 3),
             object_var=np.array([m.values[3:] for _, m in tg]).reshape(-1, 3),
         )
+        started = time.perf_counter()
         result = self.filter.step(inp)
+        seconds = time.perf_counter() - started
         obj = np.asarray(self.filter.object_particles, dtype=float)
         cov = np.cov(obj.T) if len(obj) > 1 else np.zeros((3, 3))
         estimate = EstimateMessage(
@@ -331,6 +352,9 @@ class EstimatorService(ZenohService):
         except Exception:
             if not self._stopping.is_set():  # closing undeclares the publisher under the worker
                 raise
+        if self.recording is not None:
+            particles = (self.filter.robots, self.filter.object_particles)
+            self.recording.iteration(float(t), estimate.poses, estimate.target, estimate.updated, seconds, particles)
 
 
 def serve(

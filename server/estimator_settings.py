@@ -35,6 +35,8 @@ class EstimatorSettings:
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
     state_path: Path | None = None  # SQLite file of the particle set (server.estimator_state); None: none kept
     filter_options: dict = field(default_factory=dict)  # extra FilterSettings fields
+    record: Path | None = None  # MCAP file of what the instance received and sent (server.recording); None: off
+    overwrite_record: bool = False  # replace an existing record file
 
     def __post_init__(self) -> None:
         from occtrack.errors import InputError

@@ -52,6 +52,9 @@ class MeasurementMode:
                     )
                 team.estimate.put(belief.encode())
                 self.stats.estimates += 1
+                if self.recording is not None:
+                    self.recording.measurements(name, job.payload)
+                    self.recording.estimated(name, belief, message.scenario)
                 last = (message, belief, job.received)
             except Exception as exc:
                 self._measurement_error(name, exc)
@@ -70,7 +73,7 @@ class MeasurementMode:
                 message.scenario,
             )
             reply = self.plan_request(name, request, received)
-            self._put_cmd(name, reply)
+            self._put_cmd(name, reply, request)
             if self._state is not None:
                 self._state.note(name, plan=reply.encode())
         except Exception as exc:

@@ -99,15 +99,24 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
             if settings.state_path is None
             else StateStore(settings.state_path, settings.prefix, settings.state_interval_s)
         )
+        self.recording = None  # server.recording_topics.PlannerRecording with settings.record
 
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> PlannerService:
+        if self.settings.record is not None:  # before serving: a refused file stops the start
+            from server.recording import RecordSettings
+            from server.recording_topics import PlannerRecording
+
+            settings = RecordSettings(self.settings.record, self.settings.overwrite_record)
+            self.recording = PlannerRecording(settings, self.settings.prefix)
         self._watch.start()
         try:
             super().start()
         except BaseException:
             self._watch.close()
+            if self.recording is not None:
+                self.recording.close()
             raise
         log.info("planner service on %s (zid %s)", self.settings.prefix, self._session.zid())
         return self
@@ -137,6 +146,8 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
         self._teams.release_all()
         if self._state is not None:
             self._state.close()
+        if self.recording is not None:  # after the worker: nothing more is submitted
+            self.recording.close()
 
     def _open_team(self, name: str) -> tuple[Any, Any]:
         import zenoh
@@ -263,7 +274,8 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
         try:
             if job.kind is JobKind.BELIEF:
                 check_encoding(job.encoding)
-            reply = self.plan_payload(job.team, job.payload, job.received)
+            request = self.decode_request(job.payload)
+            reply = self.plan_request(job.team, request, job.received)
         except SchemaError as exc:
             error = exc
         except Exception as exc:
@@ -279,6 +291,8 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
                 try:
                     job.query.reply(self._key(job.team, TeamLeaf.PLAN), reply.encode(), encoding=ENCODING)
                     self.stats.replies += 1
+                    if self.recording is not None:
+                        self.recording.planned(job.team, request, reply)
                 finally:
                     quietly(job.query.drop)
             else:
@@ -286,15 +300,17 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
             if job.answer is not None:
                 self._note_lateness(job, "ok" if error is None else error.code)
         elif error is None:
-            self._put_cmd(job.team, reply)
+            self._put_cmd(job.team, reply, request)
         else:
             self._publish_error(self._key(job.team, TeamLeaf.ERROR), error)
 
-    def _put_cmd(self, name: str, reply: PlanReply) -> None:
+    def _put_cmd(self, name: str, reply: PlanReply, request: PlanRequest) -> None:
         team = self._teams.get(name)
         if team is not None:  # gone if a close that stopped waiting for the worker released it
             team.cmd.put(reply.encode())
             self.stats.cmds += 1
+            if self.recording is not None:
+                self.recording.planned(name, request, reply)
 
     def _reply_error(self, query, error: SchemaError) -> None:
         self.stats.count_error(error.code)
@@ -307,12 +323,15 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
 
     # ------------------------------------------------------------------ planning
 
-    def plan_payload(self, team_name: str, payload: bytes, received: float) -> PlanReply:
-        """Decode ``payload`` and plan it for ``team_name`` (raises :class:`SchemaError`)."""
+    def decode_request(self, payload: bytes) -> PlanRequest:
+        """``payload`` as a :class:`PlanRequest` (raises :class:`SchemaError`)."""
         from solvers import PLANNERS
 
-        request = decode_plan_request(payload, self.settings.max_payload_bytes, methods=PLANNERS)
-        return self.plan_request(team_name, request, received)
+        return decode_plan_request(payload, self.settings.max_payload_bytes, methods=PLANNERS)
+
+    def plan_payload(self, team_name: str, payload: bytes, received: float) -> PlanReply:
+        """Decode ``payload`` and plan it for ``team_name`` (raises :class:`SchemaError`)."""
+        return self.plan_request(team_name, self.decode_request(payload), received)
 
     def plan_request(self, team_name: str, request: PlanRequest, received: float) -> PlanReply:
         from occtrack.belief import target_cov_trace

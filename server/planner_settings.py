@@ -26,6 +26,8 @@ class ServiceSettings:
     state_path: Path | None = None  # SQLite file of the teams' state (server.state); None: none kept
     state_interval_s: float = 0.5  # s between writes of the changed teams' state
     deadline_margin_ms: float = 2.0  # ms of a deadline kept for the reply (server.deadline)
+    record: Path | None = None  # MCAP file of what each team received and sent (server.recording); None: off
+    overwrite_record: bool = False  # replace an existing record file
 
     def __post_init__(self) -> None:
         from occtrack.errors import InputError

@@ -39,10 +39,11 @@ class ViewStats:
 
 
 class TeamView:
-    """Logs a team's traffic on ``sink`` (a :class:`~occtrack.recording.sink.Sink`)."""
+    """Logs a team's traffic on ``sink`` (a :class:`~occtrack.recording.sink.Sink`, or a
+    :class:`~occtrack.recording.sink.Namespaced` one with ``frame_prefix`` ``<team>/``)."""
 
-    def __init__(self, sink, clock: Callable[[], int] = time.time_ns) -> None:
-        self.sink, self.clock = sink, clock
+    def __init__(self, sink, clock: Callable[[], int] = time.time_ns, frame_prefix: str = "") -> None:
+        self.sink, self.clock, self.frame_prefix = sink, clock, frame_prefix
         self._recorders: dict[str, Any] = {}  # scenario JSON -> TeamRecorder
         self._beliefs: dict[float, tuple[PlanRequest, Any]] = {}
         self.stats = ViewStats()
@@ -52,17 +53,22 @@ class TeamView:
 
         key = json.dumps(request.scenario or {}, sort_keys=True) + f"/{request.n_quads}"
         if key not in self._recorders:
-            self._recorders[key] = TeamRecorder(build_scenario(request.scenario, request.n_quads), self.sink)
+            scenario = build_scenario(request.scenario, request.n_quads)
+            self._recorders[key] = TeamRecorder(scenario, self.sink, frame_prefix=self.frame_prefix)
         return self._recorders[key]
 
-    def belief(self, request: PlanRequest, reply: PlanReply | None = None) -> None:
-        """A belief of the team (the plan's ``reply`` when known), drawn at its means."""
+    def belief(
+        self, request: PlanRequest, reply: PlanReply | None = None, ns: int | None = None, step: int | None = None
+    ) -> None:
+        """A belief of the team (the plan's ``reply`` when known), drawn at its means, stamped ``ns``
+        (default: the clock now); ``step`` in ``/metrics`` (default: the beliefs seen so far)."""
         from occtrack.recording.team import TeamState
 
         recorder = self._recorder(request)
         n = request.n_quads
         cov = request.cov
-        metrics = {"t": request.t, "step": self.stats.beliefs, "error_m": None, "target_visible": None}
+        step = self.stats.beliefs if step is None else step
+        metrics = {"t": request.t, "step": step, "error_m": None, "target_visible": None}
         metrics["target_cov_trace"] = float(cov[3 * n, 3 * n] + cov[3 * n + 1, 3 * n + 1])
         metrics |= {"status": None, "iterations": None, "solve_ms": None}
         if reply is not None:
@@ -76,7 +82,7 @@ class TeamView:
             plan=None if reply is None else reply.plan,
             metrics=metrics,
         )
-        recorder.state(self.clock(), state)
+        recorder.state(self.clock() if ns is None else ns, state)
 
     def on_belief(self, payload: bytes) -> None:
         request = decode_plan_request(payload)

@@ -7,6 +7,11 @@ supervises them. Otherwise this process opens a router session on the service's 
 (what clients connect to, as for one process) and on a private loopback port the workers
 connect to. A worker that exits is started again (its teams are served by the others
 meanwhile). SIGINT or SIGTERM stops the workers (SIGTERM, bounded wait), then the router.
+
+With ``--record FILE.mcap`` each worker records the teams it serves into its own file,
+:func:`worker_record_path`: ``FILE_w<k>.mcap`` for worker k, ``FILE_w<k>_r<r>.mcap`` for its
+r-th restart (a worker that exits leaves its file as it was). Only the workers see the query
+replies, so the recording cannot be made in this process.
 """
 
 from __future__ import annotations
@@ -17,8 +22,26 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 log = logging.getLogger("occtrack.server.workers")
+
+
+def worker_record_path(path: Path, k: int, restart: int = 0) -> Path:
+    """Worker ``k``'s ``--record`` file: ``FILE_w<k>.mcap``, ``FILE_w<k>_r<restart>.mcap`` after a restart."""
+    tail = f"_w{k}" if restart == 0 else f"_w{k}_r{restart}"
+    return path.with_name(f"{path.stem}{tail}{path.suffix}")
+
+
+def _worker_record(args: argparse.Namespace, k: int, restart: int) -> list[str]:
+    """``--record`` options of worker ``k``'s ``restart``-th start (a restart takes the next free name)."""
+    if getattr(args, "record", None) is None:
+        return []
+    path = worker_record_path(args.record, k, restart)
+    while restart > 0 and path.exists():
+        restart += 1
+        path = worker_record_path(args.record, k, restart)
+    return ["--record", str(path)] + (["--overwrite-record"] if getattr(args, "overwrite_record", False) else [])
 
 
 def worker_command(args: argparse.Namespace, connect: list[str]) -> list[str]:
@@ -77,8 +100,9 @@ def serve_workers(args: argparse.Namespace, zenoh_settings, stop, on_ready) -> i
     try:
         command = worker_command(args, connect)
         zids = []
-        for _ in range(args.workers):
-            child, zid = _start(command)
+        starts = [0] * args.workers
+        for k in range(args.workers):
+            child, zid = _start(command + _worker_record(args, k, 0))
             children.append(child)
             zids.append(zid)
         on_ready(zids)
@@ -88,7 +112,8 @@ def serve_workers(args: argparse.Namespace, zenoh_settings, stop, on_ready) -> i
                     log.warning("worker %s exited with %s; starting it again", zids[k], child.returncode)
                     if child.stdout is not None:
                         child.stdout.close()
-                    children[k], zids[k] = _start(command)
+                    starts[k] += 1
+                    children[k], zids[k] = _start(command + _worker_record(args, k, starts[k]))
         return 0
     finally:
         _stop(children)

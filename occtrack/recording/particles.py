@@ -84,10 +84,13 @@ class EstimateRecorder:
                 if rows.any():
                     self.truth_robots[robot] = _interpolator(table["t"][rows], [table["x"][rows], table["y"][rows]])
 
-    def step(self, index: int, t: float, robots, object_position, updated: bool, seconds: float, particles=None):
+    def step(
+        self, index: int, t: float, robots, object_position, updated: bool, seconds: float, particles=None, ns=None
+    ):
         """Iteration ``index`` at ``t`` s: estimated poses ``robots`` (N, 3), ``object_position`` (3,);
-        ``particles`` = (robot sub-particles (M, N, 3), object sub-particles (M, 3)) or ``None``."""
-        ns = max(0, round(t * 1e9))
+        ``particles`` = (robot sub-particles (M, N, 3), object sub-particles (M, 3)) or ``None``;
+        every message stamped ``ns`` (default: ``t``; a service uses the wall clock)."""
+        ns = max(0, round(t * 1e9)) if ns is None else int(ns)
         stamp = fx.timestamp(ns)
         robots = np.asarray(robots, dtype=float)
         obj = np.asarray(object_position, dtype=float)

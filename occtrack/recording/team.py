@@ -40,11 +40,13 @@ _SHADOW = (0.05, 0.05, 0.05)
 class TeamRecorder:
     """Observer of :func:`occtrack.sim.run.simulate` writing every step to ``sink``.
 
-    ``origin_ns`` is added to every time stamp (0: simulation time from the run's start)."""
+    ``origin_ns`` is added to every time stamp (0: simulation time from the run's start);
+    ``frame_prefix`` goes before every body's frame id (``<team>/quad0`` when several teams share a file)."""
 
-    def __init__(self, scenario, sink: Sink, origin_ns: int = 0) -> None:
+    def __init__(self, scenario, sink: Sink, origin_ns: int = 0, frame_prefix: str = "") -> None:
         self.sink = sink
         self.origin_ns = int(origin_ns)
+        self.frame_prefix = frame_prefix
         self.view = ViewGeometry.from_camera(scenario.camera)
         # Each camera's own field of view ([[quadrotors.cameras]], [global_camera]).
         self.views = {GLOBAL_CAMERA: ViewGeometry.from_camera(scenario.global_camera_optics)}
@@ -157,7 +159,7 @@ class TeamRecorder:
         bodies += [] if target is None else [("target", target)]
         bodies += [("global_camera", self.global_camera)]
         for child, position in bodies:
-            self.sink.transform(_transform(ns, child, position), ns)
+            self.sink.transform(_transform(ns, self.frame_prefix + child, position), ns)
 
 
 @dataclass(frozen=True)
