@@ -85,9 +85,10 @@ def round_trip(method: str, count: int) -> dict:
 
 
 @contextlib.contextmanager
-def service_process(max_teams: int, extra: tuple[str, ...] = (), ready_instances: int = 1):
+def service_process(max_teams: int, extra: tuple[str, ...] = (), ready_instances: int = 1, started=None):
     """``occtrack serve planner`` in a child process on a free loopback port (so that the
-    clients here do not share its interpreter lock); yields its endpoint, stops it with SIGTERM."""
+    clients here do not share its interpreter lock); yields its endpoint, stops it with SIGTERM.
+    ``started``: a list the child's ``Popen`` is appended to."""
     import os
     import subprocess
     import sys
@@ -109,6 +110,8 @@ def service_process(max_teams: int, extra: tuple[str, ...] = (), ready_instances
     child = subprocess.Popen(
         [*command, *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=dict(os.environ)
     )
+    if started is not None:
+        started.append(child)
     try:
         line = child.stdout.readline()
         if "occtrack planner service" not in line:
@@ -234,14 +237,31 @@ def throughput(
     }
 
 
-def bench_workers(method: str, workers: list[int], teams: list[int], seconds: float, json_path: Path | None) -> list:
+def bench_workers(
+    method: str, workers: list[int], teams: list[int], seconds: float, json_path: Path | None, record: bool = False
+) -> list:
     """Plans/s and latency against the number of teams for each worker count (``--workers``):
-    ``occtrack serve planner --workers W`` in a child process, ``teams`` clients here."""
+    ``occtrack serve planner --workers W`` in a child process, ``teams`` clients here; with
+    ``record``, each worker count also with ``--record`` (rows ``record`` false, then true; the
+    bytes written in ``record_bytes``)."""
+    import tempfile
+
     rows = []
     for w in workers:
-        with service_process(max(64, max(teams)), ("--workers", str(w))) as endpoint:
-            for k in teams:
-                tp = throughput(method, k, seconds, endpoint=endpoint)
+        for recording in (False, True) if record else (False,):
+            with tempfile.TemporaryDirectory(prefix="occtrack-bench-") as folder:
+                extra = ("--workers", str(w)) + (("--record", str(Path(folder) / "bench.mcap")) if recording else ())
+                measured, started = [], []
+                with service_process(max(64, max(teams)), extra, started=started) as endpoint:
+                    pids = [started[0].pid, *_children(started[0].pid)]  # the service and its recording process
+                    for k in teams:
+                        before = [_cpu_s(pid) for pid in pids]
+                        tp = throughput(method, k, seconds, endpoint=endpoint)
+                        _settle(pids[1:])  # the recording process (nice 10) catches up after the run
+                        tp["cpu_s"] = [_cpu_s(pid) - b for pid, b in zip(pids, before, strict=True)]
+                        measured.append((k, tp))
+                size = sum(f.stat().st_size for f in Path(folder).glob("*.mcap"))  # finished by the SIGTERM
+            for k, tp in measured:
                 row = {
                     "method": method,
                     "workers": w,
@@ -252,17 +272,62 @@ def bench_workers(method: str, workers: list[int], teams: list[int], seconds: fl
                     "seconds": tp["seconds"],
                     "replies": tp["replies"],
                     "failures": tp["failures"],
-                }
+                } | ({"record": recording} if record else {})
+                per_plan = [1e3 * cpu / max(tp["replies"], 1) for cpu in tp["cpu_s"]]
+                if w == 1:  # the CPU time of the service process (and of its recording process) per plan
+                    row |= {"service_cpu_ms_per_plan": per_plan[0]}
+                    row |= {"recording_cpu_ms_per_plan": per_plan[1]} if recording else {}
                 rows.append(row)
+                cpu = (
+                    ""
+                    if w != 1
+                    else f", service CPU {per_plan[0]:.2f} ms/plan"
+                    + (f" + recording process {per_plan[1]:.2f} ms/plan" if recording else "")
+                )
                 print(
-                    f"{method}, {w} worker(s), {k} team(s): {row['plans_per_s']:.0f} plans/s, latency median "
-                    f"{row['latency_ms_median']:.1f} ms, p99 {row['latency_ms_p99']:.1f} ms"
+                    f"{method}, {w} worker(s), {k} team(s){', --record' if recording else ''}: "
+                    f"{row['plans_per_s']:.0f} plans/s, latency median "
+                    f"{row['latency_ms_median']:.1f} ms, p99 {row['latency_ms_p99']:.1f} ms{cpu}"
                     + (f"; failures: {tp['failures'][:2]}" if tp["failures"] else ""),
                     flush=True,
                 )
+            if recording:
+                plans = sum(tp["replies"] for _, tp in measured)
+                rows[-1]["record_bytes"] = size
+                print(f"  recorded {size / 1e6:.2f} MB, {size / max(plans, 1) / 1e3:.2f} kB per plan", flush=True)
     if json_path is not None:
         Path(json_path).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     return rows
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _settle(pids: list[int], timeout_s: float = 60.0) -> None:
+    """Until the CPU time of ``pids`` stops growing for 0.5 s (they have done their work)."""
+    deadline = time.monotonic() + timeout_s
+    last = [_cpu_s(pid) for pid in pids]
+    while pids and time.monotonic() < deadline:
+        time.sleep(0.5)
+        now = [_cpu_s(pid) for pid in pids]
+        if now == last:
+            return
+        last = now
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux ``/proc``; NaN elsewhere)."""
+    import os
+
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def bench_service(

@@ -41,6 +41,12 @@ def register(subparsers) -> None:
         help="instead: plans/s and latency for each worker count and each --teams, the service as "
         "`serve planner --workers W` in a child process (e.g. --method ours --workers 1,2 --teams 1,5,20)",
     )
+    b.add_argument(
+        "--with-record",
+        action="store_true",
+        help="with --workers: run each row also with `serve planner --record` into a temporary file (what "
+        "recording costs the service)",
+    )
     b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
     b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
     b.add_argument(
@@ -82,8 +88,14 @@ def run_bench_service(args: argparse.Namespace) -> int:
     if args.workers is not None:
         from server.bench import bench_workers
 
-        bench_workers(args.method, args.workers, args.teams, args.seconds, args.json)
+        if args.with_record:
+            from occtrack.recording.available import require_viz
+
+            require_viz("--with-record")
+        bench_workers(args.method, args.workers, args.teams, args.seconds, args.json, args.with_record)
         return 0
+    if args.with_record:
+        raise InputError("--with-record: only with --workers")
     if len(args.teams) != 1:
         raise InputError("--teams: a list needs --workers (one number otherwise)")
     bench_service(

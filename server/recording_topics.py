@@ -1,23 +1,23 @@
 """What the services record (``--record``, :mod:`server.recording`), as the topics of
-``docs/visualisation.md``. Every method here is called on the service's threads and only
-queues; the conversion runs on the recording thread.
+``docs/visualisation.md``: the services' side (:class:`PlannerRecording`,
+:class:`EstimatorRecording`, called on the services' threads, which only queue) and the
+recording process's side (:func:`converter`, which turns each item into messages).
 
-* :class:`PlannerRecording`: each team on its own topics ``/<team>/...``
-  (:class:`~occtrack.recording.sink.Namespaced`, frames ``<team>/quad<i>``), through the view's
-  converter :class:`server.view.TeamView`: a scene, the estimates, the commands and the
-  solver statistics per plan sent, a scene and the estimates per belief estimated in
-  measurement mode, and each accepted measurement message as received.
-* :class:`EstimatorRecording`: the instance's team on the PF-UCLT topics of
-  ``occtrack estimate --record`` (:class:`occtrack.recording.particles.EstimateRecorder`: the
-  landmarks, every robot, the object and the particles after each iteration) and each accepted
-  robot message as received on ``/robot<id>/<kind>``.
+* Planning service: each team on its own topics ``/<team>/...``
+  (:class:`~occtrack.recording.sink.Namespaced`, frames ``<team>/quad<i>``) through the live
+  view's converter :class:`server.view.TeamView`: a scene, the estimates, the commands and the
+  solver statistics per plan sent; a scene and the estimates per belief estimated in
+  measurement mode; each accepted measurement message as received.
+* Estimation service: the instance's team on the PF-UCLT topics of ``occtrack estimate
+  --record`` (:class:`occtrack.recording.particles.EstimateRecorder`: the landmarks, every
+  robot, the object and the particles after each iteration) and each accepted robot message
+  as received on ``/robot<id>/<kind>``.
 """
 
 from __future__ import annotations
 
 import collections
 import dataclasses
-import time
 import types
 
 import numpy as np
@@ -38,30 +38,84 @@ ROBOT_MESSAGE_SCHEMA = {
 }
 #: Teams whose converter is kept (least recently recorded dropped first; rebuilt when needed).
 KEPT_TEAMS = 64
+STAMPS = "wall clock, ns"
 
 
 class PlannerRecording:
     """The planning service's ``--record``: per team, what it received and sent."""
 
     def __init__(self, settings: RecordSettings, prefix: str) -> None:
-        from occtrack.recording import topics
-
-        metadata = {"service": "planner", "prefix": prefix, "topics": "/<team>/...", "stamps": "wall clock, ns"}
-        self.recording = ServiceRecording(settings, topics.TEAM_METRICS_SCHEMA, metadata)
-        self._views: collections.OrderedDict = collections.OrderedDict()  # recording thread only
-        self._steps: dict[str, int] = {}
+        self.recording = ServiceRecording(settings, "planner", {"prefix": prefix})
 
     def planned(self, team: str, request, reply) -> None:
         """A plan sent to ``team`` (query reply or ``cmd``) for ``request``."""
-        self.recording.submit(self._belief, time.time_ns(), team, request, reply)
+        self.recording.submit("plan", team, request, reply)
 
     def estimated(self, team: str, belief, scenario) -> None:
         """A belief estimated in measurement mode and sent on ``estimate``."""
-        self.recording.submit(self._belief, time.time_ns(), team, dataclasses.replace(belief, scenario=scenario), None)
+        self.recording.submit("plan", team, dataclasses.replace(belief, scenario=scenario), None)
 
     def measurements(self, team: str, payload: bytes) -> None:
         """An accepted measurement message, as received."""
-        self.recording.submit(_received, time.time_ns(), team, "/measurements", payload, MEASUREMENTS_SCHEMA)
+        self.recording.submit("received", f"/{team}/measurements", payload)
+
+    def close(self) -> None:
+        self.recording.close()
+
+
+class EstimatorRecording:
+    """The estimation service's ``--record``: robot ``robot``'s instance of ``team``."""
+
+    def __init__(self, settings: RecordSettings, prefix: str, team: str, robot: int, meta, landmarks) -> None:
+        options = {"prefix": prefix, "team": team, "robot": robot, "meta": meta, "landmarks": dict(landmarks)}
+        self.recording = ServiceRecording(settings, "estimator", options)
+        self._index = 0
+
+    def received(self, kind: str, robot: int, payload: bytes) -> None:
+        """An accepted robot message of ``kind`` (``odom``, ``landmarks``, ``target``, ``sync``), as received."""
+        self.recording.submit("received", f"/robot{robot}/{kind}", payload)
+
+    def iteration(self, t: float, robots, object_position, updated: bool, seconds: float, particles) -> None:
+        """The estimate sent after the iteration at ``t`` (copies: the filter goes on with its arrays)."""
+        copied = None if particles is None else tuple(np.array(p, dtype=float) for p in particles)
+        robots, obj = np.array(robots, dtype=float), np.array(object_position, dtype=float)
+        self.recording.submit("iteration", self._index, float(t), robots, obj, bool(updated), seconds, copied)
+        self._index += 1
+
+    def close(self) -> None:
+        self.recording.close()
+
+
+def converter(kind: str, options: dict):
+    """``(convert(sink, ns, kind, args), /metrics schema, metadata)`` of the recording process."""
+    from occtrack.recording import topics
+
+    if kind == "planner":
+        metadata = {"service": "planner", "prefix": options["prefix"], "topics": "/<team>/...", "stamps": STAMPS}
+        return _PlannerTopics().convert, topics.TEAM_METRICS_SCHEMA, metadata
+    metadata = {"service": "estimator", "prefix": options["prefix"], "team": options["team"],
+                "robot": str(options["robot"]), "stamps": STAMPS}  # fmt: skip
+    return _EstimatorTopics(options["meta"], options["landmarks"]).convert, topics.ESTIMATE_METRICS_SCHEMA, metadata
+
+
+def _received(sink, ns: int, topic: str, payload: bytes) -> None:
+    schema = MEASUREMENTS_SCHEMA if topic.endswith("/measurements") else ROBOT_MESSAGE_SCHEMA
+    sink.json(topic, payload, ns, schema)
+
+
+class _PlannerTopics:
+    def __init__(self) -> None:
+        self._views: collections.OrderedDict = collections.OrderedDict()
+        self._steps: dict[str, int] = {}
+
+    def convert(self, sink, ns: int, kind: str, args: tuple) -> None:
+        if kind == "received":
+            _received(sink, ns, *args)
+            return
+        team, request, reply = args
+        step = self._steps.get(team, 0)
+        self._steps[team] = step + 1
+        self._view(sink, team).belief(request, reply, ns=ns, step=step)
 
     def _view(self, sink, team: str):
         from occtrack.recording.sink import Namespaced
@@ -73,52 +127,21 @@ class PlannerRecording:
             self._views.popitem(last=False)
         return view
 
-    def _belief(self, sink, ns: int, team: str, request, reply) -> None:
-        step = self._steps.get(team, 0)
-        self._steps[team] = step + 1
-        self._view(sink, team).belief(request, reply, ns=ns, step=step)
 
-    def close(self) -> None:
-        self.recording.close()
-
-
-def _received(sink, ns: int, namespace: str | None, topic: str, payload: bytes, schema: dict) -> None:
-    sink.json(topic if namespace is None else f"/{namespace}{topic}", payload, ns, schema)
-
-
-class EstimatorRecording:
-    """The estimation service's ``--record``: robot ``robot``'s instance of ``team``."""
-
-    def __init__(self, settings: RecordSettings, prefix: str, team: str, robot: int, meta, landmarks) -> None:
-        from occtrack.recording import topics
-
-        metadata = {"service": "estimator", "prefix": prefix, "team": team, "robot": str(robot),
-                    "stamps": "wall clock, ns"}  # fmt: skip
-        self.recording = ServiceRecording(settings, topics.ESTIMATE_METRICS_SCHEMA, metadata)
+class _EstimatorTopics:
+    def __init__(self, meta, landmarks: dict) -> None:
         # What EstimateRecorder reads of a dataset; a service knows no truth.
-        self._team = types.SimpleNamespace(
-            meta=meta, landmark_xy=lambda: dict(landmarks), truth_object=None, truth_robots=None
-        )
-        self._recorder = None  # recording thread only
-        self._index = 0
+        self._team = types.SimpleNamespace(meta=meta, landmark_xy=lambda: landmarks, truth_object=None,
+                                           truth_robots=None)  # fmt: skip
+        self._recorder = None
 
-    def received(self, kind: str, robot: int, payload: bytes) -> None:
-        """An accepted robot message of ``kind`` (``odom``, ``landmarks``, ``target``, ``sync``), as received."""
-        self.recording.submit(_received, time.time_ns(), None, f"/robot{robot}/{kind}", payload, ROBOT_MESSAGE_SCHEMA)
-
-    def iteration(self, t: float, robots, object_position, updated: bool, seconds: float, particles) -> None:
-        """The estimate sent after the iteration at ``t`` (copies: the filter goes on with its arrays)."""
-        copied = None if particles is None else tuple(np.array(p, dtype=float) for p in particles)
-        args = (t, np.array(robots, dtype=float), np.array(object_position, dtype=float), updated, seconds, copied)
-        self.recording.submit(self._iteration, time.time_ns(), self._index, *args)
-        self._index += 1
-
-    def _iteration(self, sink, ns: int, index: int, t, robots, obj, updated, seconds, particles) -> None:
+    def convert(self, sink, ns: int, kind: str, args: tuple) -> None:
         from occtrack.recording.particles import EstimateRecorder
 
+        if kind == "received":
+            _received(sink, ns, *args)
+            return
+        index, t, robots, obj, updated, seconds, particles = args
         if self._recorder is None:
             self._recorder = EstimateRecorder(self._team, sink)
         self._recorder.step(index, t, robots, obj, updated, seconds, particles, ns=ns)
-
-    def close(self) -> None:
-        self.recording.close()

@@ -200,25 +200,30 @@ def test_estimator_records_what_the_instance_received_and_sent(tmp_path):
     }  # fmt: skip
 
 
-def test_a_failing_file_is_one_line_and_the_service_keeps_serving(tmp_path):
-    """A file size limit of 4 kB set on the running service (RLIMIT_FSIZE, SIGXFSZ ignored):
-    the recording's writes fail with EFBIG."""
+def recording_process(service) -> int:
+    (pid,) = Path(f"/proc/{service.pid}/task/{service.pid}/children").read_text().split()
+    return int(pid)
+
+
+@pytest.mark.parametrize("fault", ["file size limit", "recording process killed"])
+def test_a_failing_recording_is_one_line_and_the_service_keeps_serving(tmp_path, fault):
+    """The file's writes fail with EFBIG (a 4 kB RLIMIT_FSIZE set on the recording process once
+    it runs), or the recording process is killed: one error line, every plan still answered."""
     import resource
 
     path = tmp_path / "small.mcap"
     endpoint = loopback_endpoint()
-    limit = ("-c", "import runpy, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
-             "sys.argv[0] = 'occtrack'; runpy.run_module('occtrack', run_name='__main__', alter_sys=True)")  # fmt: skip
     log = tmp_path / "service.log"
-    argv = ["serve", "planner", "--listen", endpoint, "--record", str(path)]
+    argv = [sys.executable, "-m", "occtrack", "serve", "planner", "--listen", endpoint, "--record", str(path)]
     with open(log, "w") as err:
-        process = subprocess.Popen([sys.executable, *limit, *argv], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
-                                   stderr=err, text=True)  # fmt: skip
+        process = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         line = read_line(process, 60.0)
         assert line and "planner service" in line, (line, log.read_text())
-        # Now, not at the start: Zenoh's shared-memory segment is a file too.
-        resource.prlimit(process.pid, resource.RLIMIT_FSIZE, (4096, 4096))
+        if fault == "file size limit":
+            resource.prlimit(recording_process(process), resource.RLIMIT_FSIZE, (4096, 4096))
+        else:
+            os.kill(recording_process(process), signal.SIGKILL)
         mean, cov = sample_belief(3, seed=5)
         with PlannerClient("f", endpoint, connect_timeout=10.0) as client:
             plans = 0
@@ -240,7 +245,8 @@ def test_a_failing_file_is_one_line_and_the_service_keeps_serving(tmp_path):
     text = log.read_text()
     failures = [row for row in text.splitlines() if "failed" in row]
     assert len(failures) == 2, text  # the error line, and the shutdown line saying so
-    assert "File too large" in failures[0] and "goes on without recording" in failures[0]
+    why = "File too large" if fault == "file size limit" else "the recording process stopped"
+    assert why in failures[0] and "goes on without recording" in failures[0], failures
     assert f"recording {path}: failed" in failures[1]
     assert "Traceback" not in text and "foxglove" not in text  # no warning per message from the SDK
     assert f"{plans} plan replies" in text
@@ -312,39 +318,50 @@ def test_workers_record_one_file_each(tmp_path):
             assert got == [reply.u[0].tolist() for reply in replies[team]]
 
 
-def test_the_recorder_never_waits_drops_when_behind_and_reports_once(tmp_path, caplog):
+def test_file_recorder_orders_stamps_and_reports_a_bad_item_once(tmp_path, caplog):
     import logging
-    import threading
 
     from occtrack.recording.topics import TEAM_METRICS_SCHEMA
-    from server.recording import RecordSettings, ServiceRecording
+    from server.record_file import FileRecorder, RecordSettings
+
+    def convert(sink, ns, kind, args):
+        if kind == "bad":
+            raise ValueError("not a belief")
+        sink.metrics({"t": args[0]}, ns)
 
     path = tmp_path / "unit.mcap"
-    recording = ServiceRecording(RecordSettings(path, max_queued=3), TEAM_METRICS_SCHEMA, {"service": "test"})
-    gate = threading.Event()
-
-    def metric(sink, ns, k):
-        sink.metrics({"t": k}, ns)
-
-    def broken(sink, ns):
-        raise ValueError("not a belief")
-
     with caplog.at_level(logging.WARNING, logger="occtrack.server.recording"):
-        recording.submit(lambda sink, ns: gate.wait(30.0), 1)
-        assert wait_for(recording._queue.empty, 10.0)  # the recording thread waits in the first item
-        for k in range(3 + 5):  # 3 fill the queue, 5 are dropped at once
-            recording.submit(metric, 100 + k, k)
-        assert recording.stats.dropped == 5
-        gate.set()
-        assert wait_for(recording._queue.empty, 10.0)
-        recording.submit(broken, 200)
-        recording.submit(broken, 201)
-        recording.submit(metric, 50, 9)  # stamped before the last: written at the newest time so far
-        recording.close()
-        recording.close()  # idempotent
-    assert recording.stats.errors == 2 and recording.stats.recorded == 1 + 3 + 1 and not recording.failed
+        recorder = FileRecorder(RecordSettings(path), convert, TEAM_METRICS_SCHEMA, {"service": "test"})
+        for ns, kind, t in [(100, "m", 0), (101, "m", 1), (200, "bad", 2), (201, "bad", 3), (50, "m", 4)]:
+            recorder.write(ns, kind, (t,))
+        recorder.finish()
+    assert recorder.stats.errors == 2 and recorder.stats.recorded == 3 and not recorder.failed
     warnings = [r.getMessage() for r in caplog.records]
-    assert len(warnings) == 2 and "behind" in warnings[0] and "ValueError: not a belief" in warnings[1]
-    rec = read_recording(path)
-    assert [(t, m["t"]) for t, m in rec.messages["/metrics"]] == [(100, 0), (101, 1), (102, 2), (201, 9)]
+    assert len(warnings) == 1 and "ValueError: not a belief" in warnings[0]
+    rec = read_recording(path)  # stamped before the last: written at the newest time so far
+    assert [(t, m["t"]) for t, m in rec.messages["/metrics"]] == [(100, 0), (101, 1), (201, 4)]
     assert metadata(path) == {"occtrack": {"service": "test"}}
+
+
+def test_the_service_side_never_waits_for_a_stuck_recording_process(tmp_path):
+    """The recording process stopped (SIGSTOP): the pipe and the queue fill, later items are
+    dropped and counted at once; continued, it writes every item it was given."""
+    from server.recording import RecordSettings, ServiceRecording
+
+    path = tmp_path / "stuck.mcap"
+    recording = ServiceRecording(RecordSettings(path, max_queued=8), "planner", {"prefix": "occtrack"})
+    payload = b'{"pad": "' + b"x" * 4000 + b'"}'  # 4 kB a frame: the pipe's buffer holds a few dozen
+    try:
+        os.kill(recording._child.pid, signal.SIGSTOP)
+        submitted = 0
+        while recording.stats.dropped < 100:
+            recording.submit("received", f"/t{submitted % 2}/measurements", payload)
+            submitted += 1
+            assert submitted < 100_000
+    finally:
+        os.kill(recording._child.pid, signal.SIGCONT)
+        recording.close()
+    assert not recording.failed and recording.stats.errors == 0
+    assert recording.stats.recorded + recording.stats.dropped == submitted
+    rec = read_recording(path)
+    assert sum(rec.counts.values()) == recording.stats.recorded > 0
