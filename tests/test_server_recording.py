@@ -252,6 +252,34 @@ def test_a_failing_recording_is_one_line_and_the_service_keeps_serving(tmp_path,
     assert f"{plans} plan replies" in text
 
 
+def exited(pid: int) -> bool:
+    """Gone, or a zombie its new parent has not reaped yet."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def test_a_killed_service_still_leaves_a_finished_file(tmp_path):
+    """SIGKILL: the recording process sees the end of its pipe and finishes the file."""
+    path = tmp_path / "killed.mcap"
+    endpoint = loopback_endpoint()
+    process = start(["serve", "planner", "--listen", endpoint, "--record", str(path)], "planner service")
+    try:
+        recorder = recording_process(process)
+        mean, cov = sample_belief(3, seed=6)
+        with PlannerClient("k", endpoint, connect_timeout=10.0) as client:
+            for k in range(3):
+                client.plan(PlanRequest.from_belief(mean, cov, 0.1 * k, method="chain"), timeout=20.0)
+        process.kill()
+        process.wait(timeout=30)
+        assert wait_for(lambda: exited(recorder), 60.0, poll_s=0.05)
+    finally:
+        reap(process)
+    rec = read_recording(path)  # the summary and the footer are there
+    assert 0 < rec.counts["/k/scene"] <= 3 and rec.counts["/k/quad0/cmd"] == rec.counts["/k/scene"]
+
+
 def test_record_refuses_existing_files_and_needs_the_viz_extra(tmp_path, capsys, monkeypatch):
     existing = tmp_path / "r.mcap"
     existing.write_bytes(b"keep")
