@@ -307,10 +307,13 @@ def test_record_refuses_existing_files_and_needs_the_viz_extra(tmp_path, capsys,
 
 
 def test_workers_record_one_file_each(tmp_path):
-    """``--workers 2``: each worker records the teams it serves into ``FILE_w<k>.mcap``."""
+    """``--workers 2``: each worker records the teams it serves into ``FILE_w<k>.mcap``; a worker
+    killed leaves its file finished, and its restart records into ``FILE_w<k>_r1.mcap``."""
+    import types
+
     from server.config import client_settings, open_session
-    from server.sharding import owner_of
-    from tests.test_server_workers import views
+    from server.sharding import live_instances, owner_of
+    from tests.test_server_workers import statuses, views
 
     path = tmp_path / "w.mcap"
     endpoint = loopback_endpoint()
@@ -332,11 +335,19 @@ def test_workers_record_one_file_each(tmp_path):
             with PlannerClient(team, endpoint, connect_timeout=10.0) as client:
                 requests = [PlanRequest.from_belief(mean, cov, 0.1 * k, method="chain") for k in range(2)]
                 replies[team] = [client.plan(request, timeout=20.0) for request in requests]
+        with open_session(client_settings(endpoint)) as session:  # worker 0 dies and is started again
+            (pid,) = [s["pid"] for s in statuses(session, zids) if s["instance"] == zids[0]]
+            recorder = recording_process(types.SimpleNamespace(pid=pid))
+            os.kill(pid, signal.SIGKILL)
+            assert wait_for(lambda: len(set(live_instances(session, "occtrack")) - set(zids)) == 1, 60.0, 0.1)
+        assert wait_for(lambda: exited(recorder), 60.0, poll_s=0.05)  # it finished w_w0.mcap
         process.send_signal(signal.SIGTERM)
         assert process.wait(timeout=60) == 0
     finally:
         reap(process)
-    assert sorted(p.name for p in tmp_path.glob("*.mcap")) == ["w_w0.mcap", "w_w1.mcap"], log.read_text()
+    names = ["w_w0.mcap", "w_w0_r1.mcap", "w_w1.mcap"]
+    assert sorted(p.name for p in tmp_path.glob("*.mcap")) == names, log.read_text()
+    assert read_recording(tmp_path / "w_w0_r1.mcap").counts == {}  # the restarted worker served nothing
     for k, zid in enumerate(zids):
         rec = read_recording(tmp_path / f"w_w{k}.mcap")
         mine = [team for team in teams if owner_of(team, zids) == zid]
