@@ -42,7 +42,7 @@ class RecordSettings:
 
     path: Path
     overwrite: bool = False  # replace an existing file
-    max_queued: int = 4096  # items waiting to go to the recording process; beyond, an item is dropped
+    max_queued: int = 1024  # items waiting to go to the recording process; beyond, an item is dropped
     flush_s: float = 1.0  # s between ends of chunk while items come
     chunk_bytes: int = 262_144  # bytes: uncompressed size of a chunk
     start_timeout_s: float = 60.0  # s the service waits for the recording process to open the file
