@@ -14,10 +14,13 @@ stored plan as its warm start. A ``release`` deletes the team's row.
 from __future__ import annotations
 
 import json
+import logging
 import sqlite3
 import threading
 import time
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS teams (
     prefix TEXT NOT NULL, team TEXT NOT NULL, state TEXT NOT NULL, updated REAL NOT NULL,
@@ -106,3 +109,26 @@ class StateStore:
         self.flush(force=True)
         with self._lock:
             self._db.close()
+
+
+def resume_warm_start(store: StateStore, team_name: str, planner, request) -> bool:
+    """Warm-start a team's first plan on this instance from its stored plan: True when done
+    (the plan has the planner's shape and is at most a horizon older than ``request``)."""
+    from server.schema import PlanReply, SchemaError
+
+    resume_from = getattr(planner, "resume_from", None)
+    stored = store.load(team_name)
+    if resume_from is None or stored is None or stored["plan"] is None:
+        return False
+    try:
+        previous = PlanReply.from_object(json.loads(stored["plan"]))
+        scenario = request.build_scenario()
+        age = request.t - previous.t
+        if not 0 < age <= scenario.planner.horizon * scenario.dt + 1e-9:
+            return False
+        resume_from(previous.plan)
+    except (ValueError, SchemaError) as exc:  # another shape or settings: plan from scratch
+        log.info("team %s: the stored plan is not used (%s)", team_name, exc)
+        return False
+    log.info("team %s resumes its planner from the stored plan of t = %g", team_name, previous.t)
+    return True
