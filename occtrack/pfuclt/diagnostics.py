@@ -40,7 +40,11 @@ class RunDiagnostics:
 
     def weights(self, w: np.ndarray) -> None:
         """Normalised weights (M,) of one full iteration, before resampling."""
-        self.ess.append(float(1.0 / np.dot(w, w)))
+        self.effective_sample_size(1.0 / np.dot(w, w))
+
+    def effective_sample_size(self, ess: float) -> None:
+        """``1 / sum w^2`` of one full iteration's normalised weights, before resampling."""
+        self.ess.append(float(ess))
 
     def object(self, nis: np.ndarray, outlier: np.ndarray) -> None:
         self.object_observations += len(nis)

@@ -51,30 +51,49 @@ import numpy as np
 from occtrack.pfuclt.choices import ObjectModel, RobotRecovery
 from occtrack.pfuclt.diagnostics import RunDiagnostics
 from occtrack.pfuclt.estimator import StepInput, StepResult
+from occtrack.pfuclt.kernels import compiled
 from occtrack.pfuclt.likelihood import (
     landmark_mahalanobis,
     landmark_terms,
-    object_loglik_matrix,
     object_loglik_pairs,
     object_mahalanobis_pairs,
 )
 from occtrack.pfuclt.messages import MessageBuffer
-from occtrack.pfuclt.motion import sample_odometry, team_alphas, wrap_angle
+from occtrack.pfuclt.motion import predict_robots, team_alphas, wrap_angle
 from occtrack.pfuclt.noise_scale import NoiseScale
 from occtrack.pfuclt.object_track import ObjectTrack
-from occtrack.pfuclt.rearrange import greedy_swap, sort_descending
-from occtrack.pfuclt.relocalise import better_poses, reset_poses, suspect_robots
-from occtrack.pfuclt.resample import resample
+from occtrack.pfuclt.rearrange import object_swap, sort_descending
+from occtrack.pfuclt.relocalise import better_poses, reset_poses
+from occtrack.pfuclt.resample import combine_weights, resample
 from occtrack.pfuclt.robust import (
     OutlierModel,
-    landmark_innovations,
-    nis,
-    object_innovations,
+    landmark_checks,
+    object_gate,
     outliers_by_marginal,
-    outliers_by_moments,
     robust_loglik,
 )
 from occtrack.pfuclt.settings import FilterSettings
+
+
+def particle_estimate(robots: np.ndarray, object_particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (N, 3) and object position (3,): mean of equally weighted particles (robot
+    sub-particles (M, N, 3), object sub-particles (M, 3)), circular mean for theta. One compiled
+    call with numba (:mod:`occtrack.pfuclt.kernels`), else :func:`particle_estimate_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return particle_estimate_numpy(robots, object_particles)
+    return kernels.estimate(
+        np.ascontiguousarray(robots, dtype=np.float64), np.ascontiguousarray(object_particles, dtype=np.float64)
+    )
+
+
+def particle_estimate_numpy(robots: np.ndarray, object_particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`particle_estimate` in numpy."""
+    M = robots.shape[0]
+    est = np.add.reduce(robots, axis=0) / M  # np.mean's overhead is most of its cost here
+    heading = robots[..., 2]
+    est[:, 2] = np.arctan2(np.add.reduce(np.sin(heading), axis=0), np.add.reduce(np.cos(heading), axis=0))
+    return est, np.add.reduce(object_particles, axis=0) / M
 
 
 class PFUCLT:
@@ -99,6 +118,9 @@ class PFUCLT:
         self._lm_xy = np.asarray([landmarks[i] for i in ids], dtype=float).reshape(-1, 2)
         self.alphas = team_alphas(meta, self.robot_ids, settings.odometry_model, settings.odometry_alphas)
         self.outliers = OutlierModel(settings.outlier_probability, settings.outlier_range, settings.outlier_height)
+        enabled = self.outliers.enabled  # the log odds are constants: computed once, not per iteration
+        self._landmark_log_odds = self.outliers.landmark_log_odds() if enabled else np.inf
+        self._object_log_odds = self.outliers.object_log_odds() if enabled else np.inf
         # Initial particle set drawn from the priors of meta.json.
         mean = np.asarray([meta.initial_poses[r] for r in self.robot_ids], dtype=float)
         self.robots = mean + np.asarray(meta.initial_pose_std) * rng.standard_normal((M, N, 3))
@@ -167,24 +189,28 @@ class PFUCLT:
         """
         if not odometry:
             return
-        rounds: list[dict[int, np.ndarray]] = []
-        for n, d in odometry:
-            for r in rounds:
-                if n not in r:
-                    r[n] = d
-                    break
-            else:
-                rounds.append({n: d})
-        for n in rounds[0]:
-            gap = t - self.last_odometry[n]
-            if gap > self.settings.robot_lost_after:
-                self._spread_lost_robot(n, gap)
-            self.last_odometry[n] = t
-        for r in rounds:
-            idx = np.fromiter(r, dtype=np.int64, count=len(r))
-            d = np.asarray([r[n] for n in r], dtype=float)
-            self.robots[:, idx, :] = sample_odometry(
-                self.robots[:, idx, :], d, self.alphas[idx], self.settings.odometry_model, self.rng
+        robots = [n for n, _ in odometry]
+        if len(set(robots)) == len(robots):  # the usual case: one row per robot, one round
+            rounds = [(robots, [d for _, d in odometry])]
+        else:
+            by_round: list[dict[int, np.ndarray]] = []
+            for n, d in odometry:
+                for r in by_round:
+                    if n not in r:
+                        r[n] = d
+                        break
+                else:
+                    by_round.append({n: d})
+            rounds = [(list(r), list(r.values())) for r in by_round]
+        first = np.asarray(rounds[0][0], dtype=np.int64)
+        gaps = t - self.last_odometry[first]
+        for i in np.flatnonzero(gaps > self.settings.robot_lost_after):
+            self._spread_lost_robot(int(first[i]), float(gaps[i]))
+        self.last_odometry[first] = t
+        for ns, ds in rounds:
+            idx = np.asarray(ns, dtype=np.int64)
+            predict_robots(
+                self.robots, idx, np.asarray(ds, dtype=float), self.alphas[idx], self.settings.odometry_model, self.rng
             )
 
     # ------------------------------------------------------------------ update
@@ -202,13 +228,8 @@ class PFUCLT:
         self.object.redraw(self.robots, inp)
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (N, 3) and object position (3,): mean of the (equally weighted) particles,
-        circular mean for theta."""
-        M = self.robots.shape[0]
-        est = np.add.reduce(self.robots, axis=0) / M  # np.mean's overhead is most of its cost here
-        heading = self.robots[..., 2]
-        est[:, 2] = np.arctan2(np.add.reduce(np.sin(heading), axis=0), np.add.reduce(np.cos(heading), axis=0))
-        return est, self.object.estimate()
+        """Poses (N, 3) and object position (3,) of the (equally weighted) particles."""
+        return particle_estimate(self.robots, self.object.position)
 
     def _landmark_weights(self, inp: StepInput) -> np.ndarray:
         """Lines 11-15 with the outlier mixture, after re-localising lost robots; (M, N) log weights."""
@@ -224,14 +245,18 @@ class PFUCLT:
         def weigh():
             return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
 
+        def check(d2, logw, h_mean, h_cov):
+            return landmark_checks(
+                d2, logw, h_mean, h_cov, observer, z, cov, self._landmark_log_odds, s.robot_lost_maha
+            )
+
         d2, logw, h_mean, h_cov = weigh()
+        landmark_nis, far, suspect = check(d2, logw, h_mean, h_cov)
         k = int(round(s.robot_recovery_fraction * self.robots.shape[0]))
         if s.robot_recovery == RobotRecovery.LANDMARKS and k:
             reset = False
             # A robot must be suspect at consecutive iterations with landmarks: a gross outlier
             # (independent in time) rarely is, a lost robot stays so.
-            suspect = np.zeros(N, dtype=bool)
-            suspect[suspect_robots(d2, logw, observer, s.robot_lost_maha)] = True
             seen = np.bincount(observer, minlength=N) > 0
             self._suspect_count = np.where(seen, np.where(suspect, self._suspect_count + 1, 0), self._suspect_count)
             for n in np.flatnonzero(suspect & (self._suspect_count >= s.robot_lost_iterations)):
@@ -251,15 +276,12 @@ class PFUCLT:
                     reset = True
             if reset:
                 d2, logw, h_mean, h_cov = weigh()
+                landmark_nis, far, _ = check(d2, logw, h_mean, h_cov)
         # Diagnostics: an observation is an outlier when its likelihood, averaged over the
         # sub-particles, is below the outlier density (the mixture's posterior favours it).
-        nu, S = landmark_innovations(h_mean, h_cov, z, cov)
         outlier = np.zeros(len(observer), dtype=bool)
-        if cut is not None:
-            far, _ = outliers_by_moments(nu, S, self.outliers.landmark_log_odds())
-            if far.any():
-                outlier = far & outliers_by_marginal(d2.T, cut)
-        landmark_nis = nis(nu, S)
+        if cut is not None and far.any():
+            outlier = far & outliers_by_marginal(d2.T, cut)
         self.diagnostics.landmarks(landmark_nis, outlier)
         self.noise.update(observer, landmark_nis)
         # A robot's pose is vouched for when most of its landmark observations agree with it.
@@ -281,9 +303,8 @@ class PFUCLT:
             self._redraw_object(inp)
         observer, z = inp.object_observer, inp.object_z
         var = inp.object_var * self.noise.scale[observer][:, None]
-        nu, S = object_innovations(self.robots, obj.position, observer, z, var)
         cut = self.outliers.object_cut(var) if self.outliers.enabled else None
-        far, d2 = outliers_by_moments(nu, S, self.outliers.object_log_odds() if cut is not None else np.inf)
+        far, d2 = object_gate(self.robots, obj.position, observer, z, var, self._object_log_odds)
         disagree = far
         if far.any():
             disagree = far & outliers_by_marginal(
@@ -298,10 +319,9 @@ class PFUCLT:
             return 0.0
         if s.rearrange:
             swap = ~disagree if explained else used
-            ll = object_loglik_matrix(
-                self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood
-            )
-            obj.permute(greedy_swap(ll))  # lines 19-21
+            obj.permute(
+                object_swap(self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood)
+            )  # lines 19-21
         cut = None if cut is None else cut[used]
         return object_loglik_pairs(
             self.robots, obj.position, observer[used], z[used], var[used], s.object_likelihood, cut
@@ -325,15 +345,11 @@ class PFUCLT:
             self.robots, logw, _ = sort_descending(self.robots, logw)  # lines 16-18
         seen = len(inp.object_observer) > 0
         logw_object = self._object_step(inp, t) if seen else 0.0  # lines 19-22
-        logwbar = logw_object + logw.sum(axis=1)  # line 23
-        top = logwbar.max()
-        w = np.exp(logwbar - top)
-        # log of the mean unnormalised particle weight (the weights before it were uniform after
-        # the previous resampling): the "sum of weights" W of paper Section V-A, fusion 2.
-        self.log_weight_mean = float(top + np.log(w.mean()))
-        w /= w.sum()  # line 25
-        self.diagnostics.weights(w)
-        idx = resample(w, self.rng, self.settings.resampling)  # line 26
+        # Lines 23-26. The log of the mean unnormalised particle weight (the weights before it were
+        # uniform after the previous resampling) is the "sum of weights" W of paper Section V-A, fusion 2.
+        w, self.log_weight_mean, ess = combine_weights(logw, logw_object)
+        self.diagnostics.effective_sample_size(ess)
+        idx = resample(w, self.rng, s.resampling)  # line 26
         self.robots = self.robots[idx]
         self.object.permute(idx)
         est, object_estimate = self._estimate()

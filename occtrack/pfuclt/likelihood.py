@@ -166,8 +166,28 @@ def object_loglik_pairs(
     """Line 22 (Eq. 14) on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,).
 
     Arguments as :func:`object_mahalanobis_pairs`; with ``cut`` (J,) the outlier mixture of
-    :mod:`occtrack.pfuclt.robust` per observation, else the Gaussian.
+    :mod:`occtrack.pfuclt.robust` per observation, else the Gaussian. With numba and the product
+    one compiled pass (:mod:`occtrack.pfuclt.kernels`), else :func:`object_loglik_pairs_numpy`.
     """
+    if len(observer) == 0:
+        return np.zeros(robots.shape[0])
+    kernels = compiled()
+    if kernels is not None and combine == ObjectLikelihood.PRODUCT:
+        robust = cut is not None
+        return kernels.object_pairs(
+            np.ascontiguousarray(robots, dtype=np.float64),
+            np.ascontiguousarray(object_particles, dtype=np.float64),
+            np.ascontiguousarray(observer, dtype=np.int64),
+            np.ascontiguousarray(z, dtype=np.float64),
+            np.ascontiguousarray(var, dtype=np.float64),
+            np.ascontiguousarray(cut if robust else np.zeros(len(observer)), dtype=np.float64),
+            robust,
+        )
+    return object_loglik_pairs_numpy(robots, object_particles, observer, z, var, combine, cut)
+
+
+def object_loglik_pairs_numpy(robots, object_particles, observer, z, var, combine=ObjectLikelihood.PRODUCT, cut=None):
+    """:func:`object_loglik_pairs` in numpy."""
     if len(observer) == 0:
         return np.zeros(robots.shape[0])
     d2 = object_mahalanobis_pairs(robots, object_particles, observer, z, var)

@@ -132,20 +132,43 @@ def sample_odometry(
     poses: np.ndarray, d: np.ndarray, alphas: np.ndarray, model: OdometryModel, rng: np.random.Generator
 ) -> np.ndarray:
     """Line 7, ``sample_robot_motion_model``: predict robot sub-particles ``poses`` (M, K, 3) of K
-    robots with their increments ``d`` (K, 3) (Eq. 9, one robot's line each).
+    robots with their increments ``d`` (K, 3) (Eq. 9, one robot's line each); new array.
 
     ``alphas`` is (K, 4), one row per robot. Every sub-particle draws independent noise. With
-    numba the arithmetic after the draw is one compiled loop (:mod:`occtrack.pfuclt.kernels`),
-    on the same draws: the result is that of :func:`sample_odometry_numpy`.
+    numba the decomposition and the arithmetic after the draw are one compiled loop
+    (:mod:`occtrack.pfuclt.kernels`), on the same draws: the result is that of
+    :func:`sample_odometry_numpy`.
     """
+    out = np.array(poses, dtype=float)
+    predict_robots(out, np.arange(out.shape[1]), d, alphas, model, rng)
+    return out
+
+
+def predict_robots(
+    robots: np.ndarray,
+    idx: np.ndarray,
+    d: np.ndarray,
+    alphas: np.ndarray,
+    model: OdometryModel,
+    rng: np.random.Generator,
+) -> None:
+    """:func:`sample_odometry` in place on the columns ``idx`` (K,) of ``robots`` (M, N, 3), a
+    C-contiguous float array; ``d`` (K, 3) and ``alphas`` (K, 4) per column."""
     kernels = compiled()
     if kernels is None:
-        return sample_odometry_numpy(poses, d, alphas, model, rng)
-    rot1, trans, rot2 = decompose(d)
-    s1, st, s2 = (np.broadcast_to(v, rot1.shape) for v in odometry_std(rot1, trans, rot2, alphas, model))
-    e = rng.standard_normal((3,) + poses.shape[:2])  # the draws of noisy_increment, in its order
-    return kernels.odometry_step(
-        np.ascontiguousarray(poses), rot1, trans, rot2, *(np.ascontiguousarray(v) for v in (s1, st, s2)), e
+        robots[:, idx, :] = sample_odometry_numpy(robots[:, idx, :], d, alphas, model, rng)
+        return
+    if model not in ODOMETRY_MODELS:
+        raise ValueError(f"unknown odometry model {model!r}; choose one of {ODOMETRY_MODELS}")
+    e = rng.standard_normal((3, robots.shape[0], len(idx)))  # the draws of noisy_increment, in its order
+    kernels.predict_robots(
+        robots,
+        np.asarray(idx, dtype=np.int64),
+        np.ascontiguousarray(d, dtype=float),
+        np.ascontiguousarray(alphas, dtype=float),
+        model == OdometryModel.LINEAR_STD,
+        MIN_TRANS,
+        e,
     )
 
 

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occtrack.pfuclt.kernels import compiled
+
 #: Default vertical acceleration std, m/s^2, about 2 g. A ball in the air falls at g = 9.81 m/s^2
 #: and a bounce reverses its vertical velocity at once; a constant-velocity model can only absorb
 #: both as acceleration noise. Over seven simulated datasets of three simulators (the project's
@@ -69,15 +71,45 @@ def _mirror(p: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Non
 def predict_constant_velocity(
     position: np.ndarray, velocity: np.ndarray, dt: float, dynamics: ObjectDynamics, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Predict object sub-particles (positions (M, 3), velocities (M, 3)) over ``dt`` s; new arrays."""
+    """Predict object sub-particles (positions (M, 3), velocities (M, 3)) over ``dt`` s; new arrays.
+
+    With numba the arithmetic after the draw is one compiled loop (:mod:`occtrack.pfuclt.kernels`),
+    on the same draws: the result is that of :func:`predict_constant_velocity_numpy`.
+    """
+    kernels = compiled()
+    if kernels is None:
+        return predict_constant_velocity_numpy(position, velocity, dt, dynamics, rng)
+    a = rng.standard_normal((len(position), 3))
+    lo, hi = _box(dynamics)
+    return kernels.predict_constant_velocity(
+        np.ascontiguousarray(position, dtype=float),
+        np.ascontiguousarray(velocity, dtype=float),
+        a,
+        float(dt),
+        float(dynamics.horizontal_accel_std),
+        float(dynamics.vertical_accel_std),
+        lo,
+        hi,
+    )
+
+
+def _box(dynamics: ObjectDynamics) -> tuple[np.ndarray, np.ndarray]:
+    """The box [lo, hi] (3,) the sub-particles are kept in, m."""
+    inf = np.inf
+    x0, x1, y0, y1 = (-inf, inf, -inf, inf) if dynamics.field is None else dynamics.field
+    top = inf if dynamics.max_height is None else dynamics.max_height
+    return np.array([x0, y0, 0.0]), np.array([x1, y1, top])
+
+
+def predict_constant_velocity_numpy(
+    position: np.ndarray, velocity: np.ndarray, dt: float, dynamics: ObjectDynamics, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`predict_constant_velocity` in numpy."""
     M = len(position)
     a = rng.standard_normal((M, 3))
     a[:, :2] *= dynamics.horizontal_accel_std
     a[:, 2] *= dynamics.vertical_accel_std
     p = position + velocity * dt + (0.5 * dt * dt) * a
     v = velocity + a * dt
-    inf = np.inf
-    x0, x1, y0, y1 = (-inf, inf, -inf, inf) if dynamics.field is None else dynamics.field
-    top = inf if dynamics.max_height is None else dynamics.max_height
-    _mirror(p, v, np.array([x0, y0, 0.0]), np.array([x1, y1, top]))
+    _mirror(p, v, *_box(dynamics))
     return p, v

@@ -9,15 +9,28 @@ from __future__ import annotations
 
 import numpy as np
 
+from occtrack.pfuclt.choices import ObjectLikelihood
 from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.likelihood import object_loglik_matrix
 
 
 def sort_descending(robots: np.ndarray, logw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lines 16-18: sort each robot's sub-particles by descending weight, independently per robot.
 
     ``robots`` (M, N, 3), ``logw`` (M, N). Returns the sorted arrays and the (M, N) order used.
-    The sort is stable, so a robot with equal (neutral) weights keeps its order.
+    The sort is stable, so a robot with equal (neutral) weights keeps its order. Compiled with
+    numba when it is installed (:mod:`occtrack.pfuclt.kernels`), else :func:`sort_descending_numpy`.
     """
+    kernels = compiled()
+    if kernels is None:
+        return sort_descending_numpy(robots, logw)
+    return kernels.sort_descending(
+        np.ascontiguousarray(robots, dtype=np.float64), np.ascontiguousarray(logw, dtype=np.float64)
+    )
+
+
+def sort_descending_numpy(robots: np.ndarray, logw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`sort_descending` in numpy."""
     order = np.argsort(-logw, axis=0, kind="stable")
     columns = np.arange(logw.shape[1])  # fancy indexing: half the cost of take_along_axis here
     return robots[order, columns], logw[order, columns], order
@@ -47,3 +60,32 @@ def greedy_swap_numpy(ll: np.ndarray) -> np.ndarray:
         j = m + int(ll[m].take(perm[m:]).argmax())
         perm[m], perm[j] = perm[j], perm[m]
     return perm
+
+
+def object_swap(
+    robots: np.ndarray,
+    object_particles: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    var: np.ndarray,
+    combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
+) -> np.ndarray:
+    """Lines 19-21 for J object observations: :func:`greedy_swap` on the matrix of
+    :func:`~occtrack.pfuclt.likelihood.object_loglik_matrix` (arguments as there). With numba and
+    Eq. 10's product this is one compiled pass that forms only the part of the matrix the swap
+    reads (:mod:`occtrack.pfuclt.kernels`), else :func:`object_swap_numpy`."""
+    kernels = compiled()
+    if kernels is None or combine != ObjectLikelihood.PRODUCT:
+        return greedy_swap(object_loglik_matrix(robots, object_particles, observer, z, var, combine))
+    return kernels.object_swap(
+        np.ascontiguousarray(robots, dtype=np.float64),
+        np.ascontiguousarray(object_particles, dtype=np.float64),
+        np.ascontiguousarray(observer, dtype=np.int64),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(var, dtype=np.float64),
+    )
+
+
+def object_swap_numpy(robots, object_particles, observer, z, var, combine=ObjectLikelihood.PRODUCT) -> np.ndarray:
+    """:func:`object_swap` in numpy."""
+    return greedy_swap_numpy(object_loglik_matrix(robots, object_particles, observer, z, var, combine))

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from occtrack.pfuclt.choices import Resampling, values
+from occtrack.pfuclt.kernels import compiled
 
 RESAMPLERS = values(Resampling)
 
@@ -27,7 +28,16 @@ def low_variance(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Probabilistic Robotics Table 4.4: one uniform draw, M evenly spaced pointers.
 
     Particle i is copied floor(M w_i) or ceil(M w_i) times; its expected count is M w_i.
+    Compiled with numba (:mod:`occtrack.pfuclt.kernels`), else :func:`low_variance_numpy`.
     """
+    kernels = compiled()
+    if kernels is None:
+        return low_variance_numpy(w, rng)
+    return kernels.low_variance(np.ascontiguousarray(w, dtype=np.float64), rng.random())
+
+
+def low_variance_numpy(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """:func:`low_variance` in numpy."""
     M = len(w)
     u = (rng.random() + np.arange(M)) / M
     return np.minimum(np.searchsorted(_cumulative(w), u, side="left"), M - 1)
@@ -57,3 +67,26 @@ def resample(w: np.ndarray, rng: np.random.Generator, method: Resampling = Resam
     if method == Resampling.KEEP_BEST_HALF:
         return keep_best_half(w, rng)
     raise ValueError(f"unknown resampling method {method!r}; choose one of {RESAMPLERS}")
+
+
+def combine_weights(logw: np.ndarray, logw_object: np.ndarray | float) -> tuple[np.ndarray, float, float]:
+    """Lines 23-25: the normalised weights (M,) of the robots' log weights ``logw`` (M, N) and the
+    object's ``logw_object`` ((M,) or a scalar); also the log of the mean unnormalised weight
+    (paper V-A's W / M) and the effective sample size ``1 / sum w^2``. One compiled call with
+    numba (:mod:`occtrack.pfuclt.kernels`), else :func:`combine_weights_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return combine_weights_numpy(logw, logw_object)
+    lo = np.broadcast_to(np.asarray(logw_object, dtype=np.float64), logw.shape[:1])
+    w, log_mean, ess = kernels.combine_weights(np.ascontiguousarray(logw, dtype=np.float64), np.ascontiguousarray(lo))
+    return w, float(log_mean), float(ess)
+
+
+def combine_weights_numpy(logw, logw_object):
+    """:func:`combine_weights` in numpy."""
+    logwbar = logw_object + logw.sum(axis=1)  # line 23
+    top = logwbar.max()
+    w = np.exp(logwbar - top)
+    log_mean = float(top + np.log(w.mean()))
+    w /= w.sum()  # line 25
+    return w, log_mean, float(1.0 / np.dot(w, w))

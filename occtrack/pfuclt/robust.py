@@ -34,6 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.relocalise import suspect_robots
+
 LOG_2PI = float(np.log(2.0 * np.pi))
 
 
@@ -179,3 +182,61 @@ def outliers_by_moments(nu: np.ndarray, S: np.ndarray, log_odds: float) -> tuple
     """
     d2 = nis(nu, S)
     return 0.5 * d2 + 0.5 * (nu.shape[1] * LOG_2PI + _logdet(S)) > log_odds, d2
+
+
+def landmark_checks(
+    d2: np.ndarray,
+    logw: np.ndarray,
+    h_mean: np.ndarray,
+    h_cov: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    cov: np.ndarray,
+    log_odds: float,
+    lost_maha: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What line 13's terms (``d2`` (M, K), ``logw`` (M, N), ``h_mean``, ``h_cov`` of
+    :func:`occtrack.pfuclt.likelihood.landmark_terms`) tell about K landmark observations: their
+    NIS (K,), which are outliers by their moments (:func:`outliers_by_moments` with ``log_odds``,
+    (K,)) and which robots are suspect of being lost (:func:`occtrack.pfuclt.relocalise.suspect_robots`
+    with ``lost_maha``, (N,) bool). One compiled call with numba, else :func:`landmark_checks_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return landmark_checks_numpy(d2, logw, h_mean, h_cov, observer, z, cov, log_odds, lost_maha)
+    return kernels.landmark_checks(
+        d2, logw, h_mean, h_cov, np.ascontiguousarray(observer, dtype=np.int64), z, cov, float(log_odds), lost_maha
+    )
+
+
+def landmark_checks_numpy(d2, logw, h_mean, h_cov, observer, z, cov, log_odds, lost_maha):
+    """:func:`landmark_checks` in numpy."""
+    nu, S = landmark_innovations(h_mean, h_cov, z, cov)
+    far, d2_nis = outliers_by_moments(nu, S, log_odds)
+    suspect = np.zeros(logw.shape[1], dtype=bool)
+    suspect[suspect_robots(d2, logw, observer, lost_maha)] = True
+    return d2_nis, far, suspect
+
+
+def object_gate(
+    robots: np.ndarray, object_particles: np.ndarray, observer: np.ndarray, z: np.ndarray, var: np.ndarray, log_odds
+) -> tuple[np.ndarray, np.ndarray]:
+    """(outliers by their moments (J,), NIS (J,)) of J object observations: :func:`outliers_by_moments`
+    of :func:`object_innovations` (arguments as there). One compiled call with numba, else
+    :func:`object_gate_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return object_gate_numpy(robots, object_particles, observer, z, var, log_odds)
+    return kernels.object_gate(
+        np.ascontiguousarray(robots, dtype=np.float64),
+        np.ascontiguousarray(object_particles, dtype=np.float64),
+        np.ascontiguousarray(observer, dtype=np.int64),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(var, dtype=np.float64),
+        float(log_odds),
+    )
+
+
+def object_gate_numpy(robots, object_particles, observer, z, var, log_odds):
+    """:func:`object_gate` in numpy."""
+    nu, S = object_innovations(robots, object_particles, observer, z, var)
+    return outliers_by_moments(nu, S, log_odds)

@@ -1,0 +1,148 @@
+"""The fused numba kernels of a filter iteration give what their numpy versions give, and a whole
+run with numba gives the run without it (occtrack/pfuclt/kernels_numba*.py)."""
+
+import numpy as np
+import pytest
+
+from occtrack.pfuclt import kernels
+from occtrack.pfuclt.filter import particle_estimate, particle_estimate_numpy
+from occtrack.pfuclt.generator import GeneratorSettings, generate
+from occtrack.pfuclt.likelihood import landmark_terms, object_loglik_pairs, object_loglik_pairs_numpy
+from occtrack.pfuclt.motion import predict_robots, sample_odometry_numpy
+from occtrack.pfuclt.object_motion import ObjectDynamics, predict_constant_velocity, predict_constant_velocity_numpy
+from occtrack.pfuclt.rearrange import object_swap, object_swap_numpy, sort_descending, sort_descending_numpy
+from occtrack.pfuclt.resample import combine_weights, combine_weights_numpy, low_variance, low_variance_numpy
+from occtrack.pfuclt.robust import OutlierModel, landmark_checks, landmark_checks_numpy, object_gate, object_gate_numpy
+from occtrack.pfuclt.runner import run_method
+
+pytestmark = pytest.mark.skipif(kernels.compiled() is None, reason="numba is not installed")
+TOL = {"rtol": 1e-11, "atol": 1e-11}
+
+
+def _cloud(rng, M=200, N=4):
+    robots = np.column_stack([rng.normal(0, 1, (M * N, 2)), rng.uniform(-np.pi, np.pi, M * N)]).reshape(M, N, 3)
+    return robots, rng.normal([1.0, 2.0, 0.3], [0.3, 0.3, 0.1], (M, 3))
+
+
+def _object_obs(rng, observers):
+    J = len(observers)
+    return np.asarray(observers), rng.normal([1.0, 1.5, 0.3], 1.0, (J, 3)), rng.uniform(0.005, 0.05, (J, 3))
+
+
+def test_robot_prediction_in_place_moves_only_the_listed_columns():
+    robots = _cloud(np.random.default_rng(0))[0]
+    idx = np.array([2, 0])
+    d = np.array([[0.012, 0.002, 0.01], [-0.01, 0.0, -0.02]])  # forward, backward
+    alphas = np.tile([0.02, 0.05, 0.3, 0.001], (2, 1))
+    for model in ("variance", "linear-std"):
+        got = robots.copy()
+        predict_robots(got, idx, d, alphas, model, np.random.default_rng(1))
+        want = robots.copy()
+        want[:, idx, :] = sample_odometry_numpy(robots[:, idx, :], d, alphas, model, np.random.default_rng(1))
+        np.testing.assert_allclose(got, want, **TOL)
+        np.testing.assert_array_equal(got[:, [1, 3]], robots[:, [1, 3]])
+
+
+def test_object_prediction_equals_numpy_with_bounces_on_every_side():
+    rng = np.random.default_rng(2)
+    position = rng.uniform([-3.2, -2.2, -0.1], [3.2, 2.2, 3.1], (300, 3))  # near or past every wall
+    velocity = rng.normal(0, 2.0, (300, 3))
+    runs = []
+    for field in ((-3.0, 3.0, -2.0, 2.0), None):
+        dyn = ObjectDynamics(2.0, 20.0, field, 3.0 if field else None)
+        got = predict_constant_velocity(position, velocity, 0.06, dyn, np.random.default_rng(3))
+        want = predict_constant_velocity_numpy(position, velocity, 0.06, dyn, np.random.default_rng(3))
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w, **TOL)
+        runs.append(got)
+    (p, v), (p_free, v_free) = runs
+    assert (np.abs(p[:, :2]) <= [3.0, 2.0]).all() and (p[:, 2] >= 0).all() and (p[:, 2] <= 3.0).all()
+    bounced = np.sign(v) != np.sign(v_free)  # the same draws: only a bounce reverses a velocity
+    assert bounced[:, 0].any() and bounced[:, 1].any() and bounced[:, 2].any()
+
+
+def test_estimate_and_sort_equal_numpy_ties_included():
+    rng = np.random.default_rng(4)
+    robots, obj = _cloud(rng)
+    for g, w in zip(particle_estimate(robots, obj), particle_estimate_numpy(robots, obj), strict=True):
+        np.testing.assert_allclose(g, w, **TOL)
+    logw = np.round(rng.normal(size=(200, 4)), 1)  # many ties: the stable order keeps them by row
+    logw[:, 3] = 0.0  # a robot without landmarks: its column keeps its order
+    got, want = sort_descending(robots, logw), sort_descending_numpy(robots, logw)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    np.testing.assert_array_equal(got[2][:, 3], np.arange(200))
+
+
+def test_weights_and_low_variance_resampling_equal_numpy():
+    rng = np.random.default_rng(5)
+    logw, logw_object = rng.normal(0, 3, (250, 4)), rng.normal(0, 5, 250)
+    for lo in (logw_object, 0.0):
+        got, want = combine_weights(logw, lo), combine_weights_numpy(logw, lo)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w, **TOL)
+    w = got[0]
+    np.testing.assert_array_equal(
+        low_variance(w, np.random.default_rng(6)), low_variance_numpy(w, np.random.default_rng(6))
+    )
+    spiky = np.zeros(250)
+    spiky[[3, 100]] = [0.25, 0.75]
+    np.testing.assert_array_equal(
+        low_variance(spiky, np.random.default_rng(7)), low_variance_numpy(spiky, np.random.default_rng(7))
+    )
+
+
+def test_landmark_checks_equal_numpy():
+    rng = np.random.default_rng(8)
+    robots = _cloud(rng)[0]
+    K = 9
+    observer = rng.integers(0, 3, K)  # robot 3 sees nothing
+    lm, z = rng.normal(size=(K, 2)) * 3, rng.normal(size=(K, 2)) * 2
+    cov = np.column_stack([rng.uniform(0.01, 0.1, K), rng.uniform(0.01, 0.1, K), rng.uniform(-0.005, 0.005, K)])
+    terms = landmark_terms(robots, observer, lm, z, cov, OutlierModel().landmark_cut(cov))
+    for log_odds in (OutlierModel().landmark_log_odds(), np.inf):
+        got = landmark_checks(*terms, observer, z, cov, log_odds, 13.8)
+        want = landmark_checks_numpy(*terms, observer, z, cov, log_odds, 13.8)
+        np.testing.assert_allclose(got[0], want[0], **TOL)
+        np.testing.assert_array_equal(got[1], want[1])
+        np.testing.assert_array_equal(got[2], want[2])
+    assert want[2].any() and not want[2][3]  # the scattered cloud makes some robot suspect
+
+
+def test_object_gate_pairs_and_swap_equal_numpy():
+    rng = np.random.default_rng(9)
+    robots, obj = _cloud(rng, M=250)
+    observer, z, var = _object_obs(rng, [0, 2, 3])
+    cut = OutlierModel().object_cut(var)
+    for log_odds in (OutlierModel().object_log_odds(), np.inf):
+        got, want = (
+            object_gate(robots, obj, observer, z, var, log_odds),
+            object_gate_numpy(robots, obj, observer, z, var, log_odds),
+        )
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_allclose(got[1], want[1], **TOL)
+    for c in (cut, None):
+        np.testing.assert_allclose(
+            object_loglik_pairs(robots, obj, observer, z, var, cut=c),
+            object_loglik_pairs_numpy(robots, obj, observer, z, var, cut=c),
+            **TOL,
+        )
+    np.testing.assert_array_equal(
+        object_swap(robots, obj, observer, z, var), object_swap_numpy(robots, obj, observer, z, var)
+    )
+    copies = obj[rng.integers(0, 40, 250)]  # after resampling: many equal object sub-particles, exact ties
+    np.testing.assert_array_equal(
+        object_swap(robots, copies, observer, z, var), object_swap_numpy(robots, copies, observer, z, var)
+    )
+
+
+def test_a_run_with_numba_gives_the_run_without(monkeypatch):
+    """Every kernel on the same draws in the same order: the estimates of a seeded 3 s run agree."""
+    ds = generate(GeneratorSettings(robots=4, duration=3.0), np.random.default_rng(10))
+    fast = run_method(ds, "pfuclt", 11, particles=150)
+    monkeypatch.setattr(kernels, "_compiled", False)
+    assert kernels.compiled() is None
+    slow = run_method(ds, "pfuclt", 11, particles=150)
+    assert fast.updated.sum() > 40
+    np.testing.assert_allclose(fast.robots, slow.robots, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(fast.object_position, slow.object_position, rtol=1e-9, atol=1e-9)
