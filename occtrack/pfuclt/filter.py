@@ -53,6 +53,7 @@ from occtrack.pfuclt.diagnostics import RunDiagnostics
 from occtrack.pfuclt.estimator import StepInput, StepResult
 from occtrack.pfuclt.kernels import compiled
 from occtrack.pfuclt.likelihood import (
+    heading_trig,
     landmark_mahalanobis,
     landmark_terms,
     object_loglik_pairs,
@@ -75,16 +76,19 @@ from occtrack.pfuclt.robust import (
 from occtrack.pfuclt.settings import FilterSettings
 
 
-def particle_estimate(robots: np.ndarray, object_particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def particle_estimate(
+    robots: np.ndarray, object_particles: np.ndarray, trig: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Poses (N, 3) and object position (3,): mean of equally weighted particles (robot
     sub-particles (M, N, 3), object sub-particles (M, 3)), circular mean for theta. One compiled
-    call with numba (:mod:`occtrack.pfuclt.kernels`), else :func:`particle_estimate_numpy`."""
+    call with numba (:mod:`occtrack.pfuclt.kernels`; ``trig``: :func:`heading_trig` of
+    ``robots`` if already known), else :func:`particle_estimate_numpy`."""
     kernels = compiled()
     if kernels is None:
         return particle_estimate_numpy(robots, object_particles)
-    return kernels.estimate(
-        np.ascontiguousarray(robots, dtype=np.float64), np.ascontiguousarray(object_particles, dtype=np.float64)
-    )
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
+    trig = kernels.heading_trig(robots) if trig is None else trig
+    return kernels.estimate(robots, trig, np.ascontiguousarray(object_particles, dtype=np.float64))
 
 
 def particle_estimate_numpy(robots: np.ndarray, object_particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,6 +144,9 @@ class PFUCLT:
         """Per-robot factors on the stated observation variances (:mod:`occtrack.pfuclt.noise_scale`)."""
         self._suspect_count = np.zeros(N, dtype=np.int64)
         """Consecutive iterations with landmarks at which each robot was suspect of being lost."""
+        self.trig: np.ndarray | None = None
+        """(M, N, 2) cosine and sine of ``robots``' headings within a full iteration, shared by the
+        compiled kernels (:func:`~occtrack.pfuclt.likelihood.heading_trig`); ``None`` outside one."""
 
     @property
     def object_particles(self) -> np.ndarray:
@@ -227,9 +234,13 @@ class PFUCLT:
         """Recovery: redraw a fraction of object sub-particles around the new observation."""
         self.object.redraw(self.robots, inp)
 
-    def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
+    def _estimate(self, trig: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Poses (N, 3) and object position (3,) of the (equally weighted) particles."""
-        return particle_estimate(self.robots, self.object.position)
+        return particle_estimate(self.robots, self.object.position, trig)
+
+    def _trig(self) -> np.ndarray | None:
+        """:func:`heading_trig` of the robot sub-particles for the compiled kernels, else ``None``."""
+        return heading_trig(self.robots) if compiled() is not None else None
 
     def _landmark_weights(self, inp: StepInput) -> np.ndarray:
         """Lines 11-15 with the outlier mixture, after re-localising lost robots; (M, N) log weights."""
@@ -243,7 +254,8 @@ class PFUCLT:
         cut = self.outliers.landmark_cut(cov) if self.outliers.enabled else None
 
         def weigh():
-            return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
+            self.trig = self._trig()
+            return landmark_terms(self.robots, observer, lm_xy, z, cov, cut, self.trig)
 
         def check(d2, logw, h_mean, h_cov):
             return landmark_checks(
@@ -304,7 +316,8 @@ class PFUCLT:
         observer, z = inp.object_observer, inp.object_z
         var = inp.object_var * self.noise.scale[observer][:, None]
         cut = self.outliers.object_cut(var) if self.outliers.enabled else None
-        far, d2 = object_gate(self.robots, obj.position, observer, z, var, self._object_log_odds)
+        trig = self.trig
+        far, d2 = object_gate(self.robots, obj.position, observer, z, var, self._object_log_odds, trig)
         disagree = far
         if far.any():
             disagree = far & outliers_by_marginal(
@@ -320,11 +333,11 @@ class PFUCLT:
         if s.rearrange:
             swap = ~disagree if explained else used
             obj.permute(
-                object_swap(self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood)
+                object_swap(self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood, trig)
             )  # lines 19-21
         cut = None if cut is None else cut[used]
         return object_loglik_pairs(
-            self.robots, obj.position, observer[used], z[used], var[used], s.object_likelihood, cut
+            self.robots, obj.position, observer[used], z[used], var[used], s.object_likelihood, cut, trig
         )  # line 22
 
     def step(self, inp: StepInput) -> StepResult:
@@ -340,9 +353,14 @@ class PFUCLT:
             return StepResult(t, est, object_estimate, False)
 
         s = self.settings
+        self.trig = None
         logw = self._landmark_weights(inp)  # lines 11-15
         if s.rearrange:
-            self.robots, logw, _ = sort_descending(self.robots, logw)  # lines 16-18
+            self.robots, logw, order = sort_descending(self.robots, logw)  # lines 16-18
+            if self.trig is not None:
+                self.trig = self.trig[order, np.arange(order.shape[1])]
+        if self.trig is None:
+            self.trig = self._trig()
         seen = len(inp.object_observer) > 0
         logw_object = self._object_step(inp, t) if seen else 0.0  # lines 19-22
         # Lines 23-26. The log of the mean unnormalised particle weight (the weights before it were
@@ -351,8 +369,10 @@ class PFUCLT:
         self.diagnostics.effective_sample_size(ess)
         idx = resample(w, self.rng, s.resampling)  # line 26
         self.robots = self.robots[idx]
+        trig = None if self.trig is None else self.trig[idx]
+        self.trig = None  # the next prediction moves the robots
         self.object.permute(idx)
-        est, object_estimate = self._estimate()
+        est, object_estimate = self._estimate(trig)
         if seen and self.object.last_explained == t and self.object.model == ObjectModel.REGRESSED_VELOCITY:
             self.object.regressor.add(t, object_estimate)
         return StepResult(t, est, object_estimate, True)

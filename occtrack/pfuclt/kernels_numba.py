@@ -8,9 +8,16 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from occtrack.pfuclt.kernels_numba_obs import landmark_checks, object_gate, object_pairs, object_swap
+from occtrack.pfuclt.kernels_numba_obs import (
+    _logaddexp,
+    heading_trig,
+    landmark_checks,
+    object_gate,
+    object_pairs,
+    object_swap,
+)
 
-__all__ = ["landmark_checks", "object_gate", "object_pairs", "object_swap"]
+__all__ = ["heading_trig", "landmark_checks", "object_gate", "object_pairs", "object_swap"]
 
 
 @numba.njit(cache=True)
@@ -52,15 +59,11 @@ def odometry_step(poses, rot1, trans, rot2, s1, st, s2, e):
 
 
 @numba.njit(cache=True)
-def landmark_terms(robots, observer, lm_xy, z, cov, cut, robust, N):
+def landmark_terms(robots, cs, observer, lm_xy, z, cov, cut, robust, N):
     """:func:`occtrack.pfuclt.likelihood.landmark_terms` in one pass: d2 (M, K), logw (M, N) and the
     mean (K, 2) and covariance (K, 2, 2) over the sub-particles of the predicted observations.
-    The heading's cosine and sine are taken once per sub-particle."""
+    ``cs`` (M, N, 2) are the headings' cosine and sine (:func:`heading_trig`)."""
     M, K = robots.shape[0], observer.shape[0]
-    cs = np.empty((M, N, 2))
-    for m in range(M):
-        for n in range(N):
-            cs[m, n, 0], cs[m, n, 1] = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
     d2 = np.empty((M, K))
     logw = np.zeros((M, N))
     sums = np.zeros((K, 5))  # hx, hy, hx^2, hx hy, hy^2
@@ -80,10 +83,8 @@ def landmark_terms(robots, observer, lm_xy, z, cov, cut, robust, N):
             q = (vy * ex * ex - 2.0 * cxy * ex * ey + vx * ey * ey) / (vx * vy - cxy * cxy)
             d2[m, k] = q
             a = -0.5 * q
-            if robust:  # logaddexp(a, -cut)
-                b = -cut[k]
-                hi, lo = (a, b) if a > b else (b, a)
-                a = hi + np.log1p(np.exp(lo - hi))
+            if robust:
+                a = _logaddexp(a, -cut[k])
             logw[m, n] += a
     mean = np.empty((K, 2))
     spread = np.empty((K, 2, 2))
@@ -150,9 +151,9 @@ def predict_constant_velocity(position, velocity, a, dt, horizontal, vertical, l
 
 
 @numba.njit(cache=True)
-def estimate(robots, position):
+def estimate(robots, trig, position):
     """Mean poses (N, 3), circular for theta, and mean object position (3,) of equally weighted
-    particles (the filter's estimate)."""
+    particles (the filter's estimate); ``trig`` (M, N, 2) the headings' cosine and sine."""
     M, N = robots.shape[0], robots.shape[1]
     est = np.zeros((N, 3))
     sc = np.zeros((N, 2))
@@ -161,8 +162,8 @@ def estimate(robots, position):
         for n in range(N):
             est[n, 0] += robots[m, n, 0]
             est[n, 1] += robots[m, n, 1]
-            sc[n, 0] += np.sin(robots[m, n, 2])
-            sc[n, 1] += np.cos(robots[m, n, 2])
+            sc[n, 0] += trig[m, n, 1]
+            sc[n, 1] += trig[m, n, 0]
         for i in range(3):
             obj[i] += position[m, i]
     for n in range(N):

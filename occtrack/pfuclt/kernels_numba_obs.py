@@ -1,7 +1,10 @@
 """numba versions of the observation steps' array code (imported only through :mod:`occtrack.pfuclt.kernels`).
 
 Each kernel is one call for what the numpy version does in tens of small array operations;
-``tests/test_pfuclt_kernels.py`` checks each against its numpy version.
+``tests/test_pfuclt_kernels_fused.py`` checks each against its numpy version. The object kernels
+take ``trig`` (M, N, 2), the cosine and sine of every robot sub-particle's heading
+(:func:`heading_trig`), computed once per iteration and shared: the headings do not change
+between the sort of lines 16-18 and the estimate.
 """
 
 from __future__ import annotations
@@ -14,8 +17,22 @@ LOG_2PI = np.log(2.0 * np.pi)
 
 @numba.njit(cache=True)
 def _logaddexp(a: float, b: float) -> float:
+    """``log(exp(a) + exp(b))`` as numpy's ``logaddexp``."""
     hi, lo = (a, b) if a > b else (b, a)
-    return hi + np.log1p(np.exp(lo - hi))
+    e = np.exp(lo - hi)
+    # log1p(e) rounds to e below 2^-54: skip the call (most far sub-particles)
+    return hi + (e if e < 5.5e-17 else np.log1p(e))
+
+
+@numba.njit(cache=True)
+def heading_trig(robots):
+    """(M, N, 2): cosine and sine of the headings of robot sub-particles (M, N, 3)."""
+    M, N = robots.shape[0], robots.shape[1]
+    out = np.empty((M, N, 2))
+    for m in range(M):
+        for n in range(N):
+            out[m, n, 0], out[m, n, 1] = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
+    return out
 
 
 @numba.njit(cache=True)
@@ -54,7 +71,7 @@ def landmark_checks(d2, logw, mean, spread, observer, z, cov, log_odds, threshol
 
 
 @numba.njit(cache=True)
-def object_gate(robots, position, observer, z, var, log_odds):
+def object_gate(robots, trig, position, observer, z, var, log_odds):
     """:func:`occtrack.pfuclt.robust.object_gate_numpy`: (outliers by their moments (J,), NIS (J,))
     of J object observations, from the innovations of :func:`occtrack.pfuclt.robust.object_innovations`."""
     M, J = robots.shape[0], observer.shape[0]
@@ -77,7 +94,7 @@ def object_gate(robots, position, observer, z, var, log_odds):
         zx, zy = z[j, 0], z[j, 1]
         qm0 = qm1 = sc = cc = 0.0
         for m in range(M):
-            c, s = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
+            c, s = trig[m, n, 0], trig[m, n, 1]
             q[m, 0] = robots[m, n, 0] + c * zx - s * zy
             q[m, 1] = robots[m, n, 1] + s * zx + c * zy
             qm0 += q[m, 0]
@@ -118,7 +135,7 @@ def object_gate(robots, position, observer, z, var, log_odds):
 
 
 @numba.njit(cache=True)
-def object_swap(robots, position, observer, z, var):
+def object_swap(robots, trig, position, observer, z, var):
     """Lines 19-21 with Eq. 10's product: :func:`occtrack.pfuclt.rearrange.object_swap_numpy`'s
     permutation. The matrix of :func:`occtrack.pfuclt.likelihood.object_loglik_matrix` is
     ``G F^T``; it is never stored: row m is formed when the swap reaches it."""
@@ -135,7 +152,7 @@ def object_swap(robots, position, observer, z, var):
         ivx, ivy, ivz = 1.0 / var[j, 0], 1.0 / var[j, 1], 1.0 / var[j, 2]
         dz = zz - centre[2]
         for m in range(M):
-            c, s = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
+            c, s = trig[m, n, 0], trig[m, n, 1]
             qx = robots[m, n, 0] + c * zx - s * zy - centre[0]
             qy = robots[m, n, 1] + s * zx + c * zy - centre[1]
             a11 = c * c * ivx + s * s * ivy
@@ -178,7 +195,7 @@ def object_swap(robots, position, observer, z, var):
 
 
 @numba.njit(cache=True)
-def object_pairs(robots, position, observer, z, var, cut, robust):
+def object_pairs(robots, trig, position, observer, z, var, cut, robust):
     """Line 22 with Eq. 10's product, :func:`occtrack.pfuclt.likelihood.object_loglik_pairs`: (M,)."""
     M, J = robots.shape[0], observer.shape[0]
     out = np.zeros(M)
@@ -186,7 +203,7 @@ def object_pairs(robots, position, observer, z, var, cut, robust):
         total = 0.0
         for j in range(J):
             n = observer[j]
-            c, s = np.cos(robots[m, n, 2]), np.sin(robots[m, n, 2])
+            c, s = trig[m, n, 0], trig[m, n, 1]
             rx, ry = position[m, 0] - robots[m, n, 0], position[m, 1] - robots[m, n, 1]
             ex = z[j, 0] - (c * rx + s * ry)
             ey = z[j, 1] - (c * ry - s * rx)

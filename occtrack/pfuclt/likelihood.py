@@ -35,6 +35,18 @@ def _combine(per_robot: np.ndarray, combine: ObjectLikelihood) -> np.ndarray:
     raise ValueError(f"unknown object likelihood {combine!r}; choose one of {OBJECT_LIKELIHOODS}")
 
 
+def heading_trig(robots: np.ndarray) -> np.ndarray:
+    """(M, N, 2): cosine and sine of the headings of robot sub-particles ``robots`` (M, N, 3).
+
+    The compiled kernels take them as an argument (``trig``) so that one iteration computes them
+    once; the numpy versions compute their own.
+    """
+    kernels = compiled()
+    if kernels is None:
+        return np.stack([np.cos(robots[..., 2]), np.sin(robots[..., 2])], axis=-1)
+    return kernels.heading_trig(np.ascontiguousarray(robots, dtype=np.float64))
+
+
 def landmark_predictions(robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray) -> np.ndarray:
     """(M, K, 2) predicted observations ``R(theta)^T (l - p)`` of K landmarks from every sub-particle.
 
@@ -73,20 +85,28 @@ def landmark_mahalanobis(
 
 
 def landmark_terms(
-    robots: np.ndarray, observer: np.ndarray, lm_xy: np.ndarray, z: np.ndarray, cov: np.ndarray, cut=None
+    robots: np.ndarray,
+    observer: np.ndarray,
+    lm_xy: np.ndarray,
+    z: np.ndarray,
+    cov: np.ndarray,
+    cut=None,
+    trig: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Line 13 and what it is made of, for K landmark observations: the Mahalanobis distances
     squared d2 (M, K), the log weights (M, N) of :func:`landmark_loglik` (with the outlier
     mixture when ``cut`` (K,) is given), and the mean (K, 2) and covariance (K, 2, 2) over the
     sub-particles of the predicted observations (for the innovations,
     :func:`occtrack.pfuclt.robust.landmark_innovations`). One compiled pass with numba
-    (:mod:`occtrack.pfuclt.kernels`), else :func:`landmark_terms_numpy`."""
+    (:mod:`occtrack.pfuclt.kernels`; ``trig``: :func:`heading_trig` of ``robots`` if already
+    known), else :func:`landmark_terms_numpy`."""
     kernels = compiled()
     if kernels is None:
         return landmark_terms_numpy(robots, observer, lm_xy, z, cov, cut)
     robust = cut is not None
     return kernels.landmark_terms(
         np.ascontiguousarray(robots),
+        heading_trig(robots) if trig is None else trig,
         np.ascontiguousarray(observer, dtype=np.int64),
         np.ascontiguousarray(lm_xy, dtype=np.float64),
         np.ascontiguousarray(z, dtype=np.float64),
@@ -162,12 +182,14 @@ def object_loglik_pairs(
     var: np.ndarray,
     combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
     cut: np.ndarray | None = None,
+    trig: np.ndarray | None = None,
 ) -> np.ndarray:
     """Line 22 (Eq. 14) on row-aligned pairs: ``sum_n log p(z^{r_n, O} | x^{[m], r_n}, x^{[m], O})`` (M,).
 
     Arguments as :func:`object_mahalanobis_pairs`; with ``cut`` (J,) the outlier mixture of
     :mod:`occtrack.pfuclt.robust` per observation, else the Gaussian. With numba and the product
-    one compiled pass (:mod:`occtrack.pfuclt.kernels`), else :func:`object_loglik_pairs_numpy`.
+    one compiled pass (:mod:`occtrack.pfuclt.kernels`; ``trig`` as in :func:`landmark_terms`), else
+    :func:`object_loglik_pairs_numpy`.
     """
     if len(observer) == 0:
         return np.zeros(robots.shape[0])
@@ -176,6 +198,7 @@ def object_loglik_pairs(
         robust = cut is not None
         return kernels.object_pairs(
             np.ascontiguousarray(robots, dtype=np.float64),
+            heading_trig(robots) if trig is None else trig,
             np.ascontiguousarray(object_particles, dtype=np.float64),
             np.ascontiguousarray(observer, dtype=np.int64),
             np.ascontiguousarray(z, dtype=np.float64),

@@ -28,6 +28,7 @@ by 10-20 % on four simulated datasets.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,10 @@ class ObjectDynamics:
     """[xmin, xmax, ymin, ymax], m: sub-particles are mirrored back inside; ``None``: no walls."""
     max_height: float | None = 3.0
     """Height above the ground, m, below which sub-particles are mirrored back; ``None``: no ceiling."""
+
+    def __post_init__(self):
+        if self.field is not None:  # a tuple of floats: hashable, so its box is made once (_box)
+            object.__setattr__(self, "field", tuple(float(v) for v in self.field))
 
 
 def _mirror(p: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -93,12 +98,15 @@ def predict_constant_velocity(
     )
 
 
+@functools.lru_cache(maxsize=64)
 def _box(dynamics: ObjectDynamics) -> tuple[np.ndarray, np.ndarray]:
-    """The box [lo, hi] (3,) the sub-particles are kept in, m."""
+    """The box [lo, hi] (3,) the sub-particles are kept in, m (read-only arrays, made once per dynamics)."""
     inf = np.inf
     x0, x1, y0, y1 = (-inf, inf, -inf, inf) if dynamics.field is None else dynamics.field
     top = inf if dynamics.max_height is None else dynamics.max_height
-    return np.array([x0, y0, 0.0]), np.array([x1, y1, top])
+    lo, hi = np.array([x0, y0, 0.0]), np.array([x1, y1, top])
+    lo.flags.writeable = hi.flags.writeable = False
+    return lo, hi
 
 
 def predict_constant_velocity_numpy(

@@ -69,16 +69,20 @@ def object_swap(
     z: np.ndarray,
     var: np.ndarray,
     combine: ObjectLikelihood = ObjectLikelihood.PRODUCT,
+    trig: np.ndarray | None = None,
 ) -> np.ndarray:
     """Lines 19-21 for J object observations: :func:`greedy_swap` on the matrix of
     :func:`~occtrack.pfuclt.likelihood.object_loglik_matrix` (arguments as there). With numba and
     Eq. 10's product this is one compiled pass that forms only the part of the matrix the swap
-    reads (:mod:`occtrack.pfuclt.kernels`), else :func:`object_swap_numpy`."""
+    reads (:mod:`occtrack.pfuclt.kernels`; ``trig`` as in
+    :func:`~occtrack.pfuclt.likelihood.landmark_terms`), else :func:`object_swap_numpy`."""
     kernels = compiled()
     if kernels is None or combine != ObjectLikelihood.PRODUCT:
         return greedy_swap(object_loglik_matrix(robots, object_particles, observer, z, var, combine))
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
     return kernels.object_swap(
-        np.ascontiguousarray(robots, dtype=np.float64),
+        robots,
+        kernels.heading_trig(robots) if trig is None else trig,
         np.ascontiguousarray(object_particles, dtype=np.float64),
         np.ascontiguousarray(observer, dtype=np.int64),
         np.ascontiguousarray(z, dtype=np.float64),

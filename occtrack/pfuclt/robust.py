@@ -30,6 +30,7 @@ observed axes (2 for landmarks, 3 for the object) when the stated noise is the t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +58,8 @@ class OutlierModel:
 
     def _log_odds(self, area_volume: float) -> float:
         """log((1 - eps) / (eps u)) with u = 1 / ``area_volume``."""
-        return float(np.log1p(-self.probability) - np.log(self.probability) + np.log(area_volume))
+        # math, not numpy: on scalars it is the same libm call without numpy's per-call overhead
+        return math.log1p(-self.probability) - math.log(self.probability) + math.log(area_volume)
 
     def landmark_log_odds(self) -> float:
         """log((1 - eps) / (eps u)) of a landmark observation."""
@@ -218,16 +220,25 @@ def landmark_checks_numpy(d2, logw, h_mean, h_cov, observer, z, cov, log_odds, l
 
 
 def object_gate(
-    robots: np.ndarray, object_particles: np.ndarray, observer: np.ndarray, z: np.ndarray, var: np.ndarray, log_odds
+    robots: np.ndarray,
+    object_particles: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    var: np.ndarray,
+    log_odds: float,
+    trig: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(outliers by their moments (J,), NIS (J,)) of J object observations: :func:`outliers_by_moments`
-    of :func:`object_innovations` (arguments as there). One compiled call with numba, else
-    :func:`object_gate_numpy`."""
+    of :func:`object_innovations` (arguments as there). One compiled call with numba (``trig``:
+    the headings' cosine and sine, :func:`occtrack.pfuclt.likelihood.heading_trig`, if already
+    known), else :func:`object_gate_numpy`."""
     kernels = compiled()
     if kernels is None:
         return object_gate_numpy(robots, object_particles, observer, z, var, log_odds)
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
     return kernels.object_gate(
-        np.ascontiguousarray(robots, dtype=np.float64),
+        robots,
+        kernels.heading_trig(robots) if trig is None else trig,
         np.ascontiguousarray(object_particles, dtype=np.float64),
         np.ascontiguousarray(observer, dtype=np.int64),
         np.ascontiguousarray(z, dtype=np.float64),
