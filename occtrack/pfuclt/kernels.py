@@ -1,12 +1,17 @@
 """Compiled loops of the filter's hot path (numba, ``cache=True``), with the numpy fallback.
 
-Only the greedy swap of Algorithm 1 lines 19-21 is a Python loop in numpy (M iterations of an
-``argmax`` over a shrinking row, a third of an iteration's time at N = 4, M = 250). Compiled, it
-is about a hundred times faster. numba is imported on the first call, so importing the filter
-stays cheap, and its compiled code is cached on disk (``__pycache__``), so later processes
-load it instead of compiling again. Without numba (or with ``OCCTRACK_NO_NUMBA=1``) the numpy
-version in :mod:`occtrack.pfuclt.rearrange` runs; ``tests/test_pfuclt_kernels.py`` checks that
-the two give the same permutation.
+At M = 250 a filter iteration is mostly small array operations, each costing more in numpy's
+per-call overhead than in arithmetic, plus one Python loop (the greedy swap of Algorithm 1
+lines 19-21). Each step of an iteration is therefore one compiled call: the robot and object
+predictions after their noise draws, line 13's landmark terms and the checks made on them, the
+object gate, the swap, line 22, the sort, the weights, low-variance resampling and the estimate
+(:mod:`occtrack.pfuclt.kernels_numba`, :mod:`occtrack.pfuclt.kernels_numba_obs`). The random
+draws stay with the caller's ``numpy.random.Generator``, in the numpy versions' order, so a
+seeded run gives the same particles either way (to rounding). numba is imported on the first
+call, so importing the filter stays cheap, and its compiled code is cached on disk
+(``__pycache__``), so later processes load it instead of compiling again. Without numba (or with
+``OCCTRACK_NO_NUMBA=1``) the numpy versions run; ``tests/test_pfuclt_kernels.py`` and
+``tests/test_pfuclt_kernels_fused.py`` check that the two agree, kernel by kernel and over a run.
 """
 
 from __future__ import annotations
