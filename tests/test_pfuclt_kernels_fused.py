@@ -9,7 +9,14 @@ from occtrack.pfuclt.filter import particle_estimate, particle_estimate_numpy
 from occtrack.pfuclt.generator import GeneratorSettings, generate
 from occtrack.pfuclt.likelihood import landmark_terms, object_loglik_pairs, object_loglik_pairs_numpy
 from occtrack.pfuclt.motion import predict_robots, sample_odometry_numpy
+from occtrack.pfuclt.noise_scale import NoiseScale
 from occtrack.pfuclt.object_motion import ObjectDynamics, predict_constant_velocity, predict_constant_velocity_numpy
+from occtrack.pfuclt.observation_inputs import (
+    landmark_inputs,
+    landmark_inputs_numpy,
+    object_inputs,
+    object_inputs_numpy,
+)
 from occtrack.pfuclt.rearrange import object_swap, object_swap_numpy, sort_descending, sort_descending_numpy
 from occtrack.pfuclt.resample import combine_weights, combine_weights_numpy, low_variance, low_variance_numpy
 from occtrack.pfuclt.robust import OutlierModel, landmark_checks, landmark_checks_numpy, object_gate, object_gate_numpy
@@ -146,3 +153,48 @@ def test_a_run_with_numba_gives_the_run_without(monkeypatch):
     assert fast.updated.sum() > 40
     np.testing.assert_allclose(fast.robots, slow.robots, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(fast.object_position, slow.object_position, rtol=1e-9, atol=1e-9)
+
+
+def test_observation_inputs_and_noise_factors_equal_numpy():
+    rng = np.random.default_rng(12)
+    lm_ids, lm_xy = np.array([2, 5, 7, 11]), rng.normal(size=(4, 2))
+    ids, observer = np.array([7, 2, 11, 7, 5]), np.array([0, 3, 1, 1, 2])
+    cov = np.column_stack([rng.uniform(0.01, 0.1, 5), rng.uniform(0.01, 0.1, 5), rng.uniform(-0.005, 0.005, 5)])
+    scale, model = np.array([1.0, 2.5, 1.2, 4.0]), OutlierModel()
+    for log_odds in (model.landmark_log_odds(), None):
+        got = landmark_inputs(lm_ids, lm_xy, ids, observer, cov, scale, log_odds)
+        want = landmark_inputs_numpy(lm_ids, lm_xy, ids, observer, cov, scale, log_odds)
+        assert (got[2] is None) == (want[2] is None) == (log_odds is None)
+        for g, w in zip(got, want, strict=True):
+            if w is not None:
+                np.testing.assert_allclose(g, w, **TOL)
+    np.testing.assert_allclose(got[1][1], cov[1] * 4.0, **TOL)  # robot 3's factor
+    np.testing.assert_allclose(  # the cut is the OutlierModel's on the scaled covariances
+        landmark_inputs(lm_ids, lm_xy, ids, observer, cov, scale, model.landmark_log_odds())[2],
+        model.landmark_cut(cov * scale[observer][:, None]),
+        **TOL,
+    )
+    for bad_ids, bad_map in ((np.array([7, 3]), lm_ids), (np.array([12]), lm_ids), (np.array([2]), lm_ids[:0])):
+        with pytest.raises(ValueError, match="not in the map"):
+            landmark_inputs(
+                bad_map, lm_xy[: len(bad_map)], bad_ids, observer[: len(bad_ids)], cov[: len(bad_ids)], scale, None
+            )
+    var = rng.uniform(0.005, 0.05, (3, 3))
+    got = object_inputs(observer[:3], var, scale, model.object_log_odds())
+    np.testing.assert_allclose(got[0], var * scale[observer[:3]][:, None], **TOL)
+    np.testing.assert_allclose(got[1], model.object_cut(got[0]), **TOL)
+    np.testing.assert_allclose(got[1], object_inputs_numpy(observer[:3], var, scale, model.object_log_odds())[1], **TOL)
+    assert object_inputs(observer[:3], var, scale, None)[1] is None
+    fast, slow = NoiseScale(4, 0.05, 100.0), NoiseScale(4, 0.05, 100.0)
+    for _ in range(30):  # robot 1 sees worse than stated, robot 0 as stated: its factor stays at 1
+        obs = np.array([0, 0, 1, 1, 2])
+        nis = rng.chisquare(2, 5) * np.array([1.0, 1.0, 9.0, 9.0, 1.0])
+        fast.update(obs, nis)
+        monkey = kernels._compiled
+        kernels._compiled = False
+        try:
+            slow.update(obs, nis)
+        finally:
+            kernels._compiled = monkey
+    np.testing.assert_allclose(fast.scale, slow.scale, **TOL)
+    assert fast.scale[1] > 2.0 and fast.scale[3] == 1.0

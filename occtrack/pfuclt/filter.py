@@ -63,6 +63,7 @@ from occtrack.pfuclt.messages import MessageBuffer
 from occtrack.pfuclt.motion import predict_robots, team_alphas, wrap_angle
 from occtrack.pfuclt.noise_scale import NoiseScale
 from occtrack.pfuclt.object_track import ObjectTrack
+from occtrack.pfuclt.observation_inputs import landmark_inputs, object_inputs
 from occtrack.pfuclt.rearrange import object_swap, sort_descending
 from occtrack.pfuclt.relocalise import better_poses, reset_poses
 from occtrack.pfuclt.resample import combine_weights, resample
@@ -222,14 +223,6 @@ class PFUCLT:
 
     # ------------------------------------------------------------------ update
 
-    def _landmark_xy(self, landmark_id: np.ndarray) -> np.ndarray:
-        """Map positions (K, 2) of the landmarks with ids ``landmark_id`` (K,)."""
-        pos = np.searchsorted(self._lm_ids, landmark_id)
-        pos = np.minimum(pos, len(self._lm_ids) - 1)
-        if len(landmark_id) and (len(self._lm_ids) == 0 or np.any(self._lm_ids[pos] != landmark_id)):
-            raise ValueError("landmark observation of a landmark that is not in the map")
-        return self._lm_xy[pos]
-
     def _redraw_object(self, inp: StepInput) -> None:
         """Recovery: redraw a fraction of object sub-particles around the new observation."""
         self.object.redraw(self.robots, inp)
@@ -248,10 +241,17 @@ class PFUCLT:
         self._vouched = np.zeros(N, dtype=bool)
         if len(inp.landmark_observer) == 0:
             return np.zeros((self.robots.shape[0], N))
-        lm_xy = self._landmark_xy(inp.landmark_id)
         observer, z = inp.landmark_observer, inp.landmark_z
-        cov = inp.landmark_cov * self.noise.scale[observer][:, None]  # learnt factor on the stated noise
-        cut = self.outliers.landmark_cut(cov) if self.outliers.enabled else None
+        # Map positions, the stated noise times the learnt factor, the mixture's cuts.
+        lm_xy, cov, cut = landmark_inputs(
+            self._lm_ids,
+            self._lm_xy,
+            inp.landmark_id,
+            observer,
+            inp.landmark_cov,
+            self.noise.scale,
+            self._landmark_log_odds if self.outliers.enabled else None,
+        )
 
         def weigh():
             self.trig = self._trig()
@@ -314,8 +314,9 @@ class PFUCLT:
         if obj.needs_redraw(t):
             self._redraw_object(inp)
         observer, z = inp.object_observer, inp.object_z
-        var = inp.object_var * self.noise.scale[observer][:, None]
-        cut = self.outliers.object_cut(var) if self.outliers.enabled else None
+        var, cut = object_inputs(
+            observer, inp.object_var, self.noise.scale, self._object_log_odds if self.outliers.enabled else None
+        )
         trig = self.trig
         far, d2 = object_gate(self.robots, obj.position, observer, z, var, self._object_log_odds, trig)
         disagree = far

@@ -12,12 +12,24 @@ from occtrack.pfuclt.kernels_numba_obs import (
     _logaddexp,
     heading_trig,
     landmark_checks,
+    landmark_inputs,
+    noise_update,
     object_gate,
+    object_inputs,
     object_pairs,
     object_swap,
 )
 
-__all__ = ["heading_trig", "landmark_checks", "object_gate", "object_pairs", "object_swap"]
+__all__ = [
+    "heading_trig",
+    "landmark_checks",
+    "landmark_inputs",
+    "noise_update",
+    "object_gate",
+    "object_inputs",
+    "object_pairs",
+    "object_swap",
+]
 
 
 @numba.njit(cache=True)

@@ -212,3 +212,49 @@ def object_pairs(robots, trig, position, observer, z, var, cut, robust):
             total += _logaddexp(a, -cut[j]) if robust else a
         out[m] = total
     return out
+
+
+@numba.njit(cache=True)
+def landmark_inputs(lm_ids, lm_map, landmark_id, observer, cov, scale, log_odds):
+    """:func:`occtrack.pfuclt.observation_inputs.landmark_inputs_numpy`: map positions (K, 2), scaled
+    covariances (K, 3), the mixture's cuts (K,), and whether every id is in the (sorted) map."""
+    K, L = landmark_id.shape[0], lm_ids.shape[0]
+    xy, c, cut = np.empty((K, 2)), np.empty((K, 3)), np.empty(K)
+    found = True
+    for k in range(K):
+        i = np.searchsorted(lm_ids, landmark_id[k]) if L else 0
+        if i >= L or lm_ids[i] != landmark_id[k]:
+            found = False
+            i = 0
+        if L:
+            xy[k, 0], xy[k, 1] = lm_map[i, 0], lm_map[i, 1]
+        f = scale[observer[k]]
+        c[k, 0], c[k, 1], c[k, 2] = cov[k, 0] * f, cov[k, 1] * f, cov[k, 2] * f
+        det = c[k, 0] * c[k, 1] - c[k, 2] * c[k, 2]
+        cut[k] = log_odds - LOG_2PI - 0.5 * np.log(det)
+    return xy, c, cut, found
+
+
+@numba.njit(cache=True)
+def object_inputs(observer, var, scale, log_odds):
+    """:func:`occtrack.pfuclt.observation_inputs.object_inputs_numpy`: scaled variances (J, 3) and cuts (J,)."""
+    J = observer.shape[0]
+    v, cut = np.empty((J, 3)), np.empty(J)
+    for j in range(J):
+        f = scale[observer[j]]
+        v[j, 0], v[j, 1], v[j, 2] = var[j, 0] * f, var[j, 1] * f, var[j, 2] * f
+        cut[j] = log_odds - 1.5 * LOG_2PI - 0.5 * np.log(v[j, 0] * v[j, 1] * v[j, 2])
+    return v, cut
+
+
+@numba.njit(cache=True)
+def noise_update(log_scale, observer, nis, rate, log_max, median):
+    """:meth:`occtrack.pfuclt.noise_scale.NoiseScale.update`: the new log factors (N,) and factors (N,)."""
+    N = log_scale.shape[0]
+    total = np.zeros(N)
+    for k in range(observer.shape[0]):
+        total[observer[k]] += rate if nis[k] > median else -rate
+    new = np.empty(N)
+    for n in range(N):
+        new[n] = min(max(log_scale[n] + total[n], 0.0), log_max)
+    return new, np.exp(new)

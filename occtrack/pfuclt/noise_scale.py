@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from occtrack.pfuclt.kernels import compiled
+
 #: Median of the chi-square distribution with 2 degrees of freedom, 2 ln 2.
 CHI2_2_MEDIAN = 2.0 * np.log(2.0)
 
@@ -41,6 +43,17 @@ class NoiseScale:
     def update(self, observer: np.ndarray, nis: np.ndarray) -> None:
         """Landmark observations of robot indices ``observer`` (K,) with their NIS (K,)."""
         if self.rate <= 0.0 or not len(observer):
+            return
+        kernels = compiled()
+        if kernels is not None:
+            self._log, self.scale = kernels.noise_update(
+                self._log,
+                np.asarray(observer),
+                np.asarray(nis, dtype=np.float64),
+                self.rate,
+                self.log_max,
+                CHI2_2_MEDIAN,
+            )
             return
         step = np.where(nis > CHI2_2_MEDIAN, self.rate, -self.rate)
         self._log = np.clip(
