@@ -198,3 +198,13 @@ def test_observation_inputs_and_noise_factors_equal_numpy():
             kernels._compiled = monkey
     np.testing.assert_allclose(fast.scale, slow.scale, **TOL)
     assert fast.scale[1] > 2.0 and fast.scale[3] == 1.0
+
+
+def test_compiled_angle_wrap_is_numpys_bit_for_bit():
+    from occtrack.pfuclt.kernels_numba import _wrap
+    from occtrack.pfuclt.motion import wrap_angle
+
+    rng = np.random.default_rng(13)
+    edges = [np.pi, -np.pi, 0.0, -0.0, np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), 3 * np.pi, -3 * np.pi, 1e300]
+    a = np.concatenate([rng.uniform(-10, 10, 5000), rng.uniform(-np.pi - 1e-9, np.pi + 1e-9, 5000), edges])
+    np.testing.assert_array_equal(np.array([_wrap(x) for x in a]), wrap_angle(a))

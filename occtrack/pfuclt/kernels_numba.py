@@ -49,9 +49,17 @@ def greedy_swap(ll: np.ndarray) -> np.ndarray:
     return perm
 
 
+TWO_PI = 2.0 * np.pi
+
+
 @numba.njit(cache=True)
 def _wrap(a: float) -> float:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    """:func:`occtrack.pfuclt.motion.wrap_angle`, bit for bit: fmod returns an argument already in
+    [0, 2 pi) unchanged, so only the others pay for it."""
+    x = a + np.pi
+    if 0.0 <= x < TWO_PI:
+        return x - np.pi
+    return x % TWO_PI - np.pi
 
 
 @numba.njit(cache=True)

@@ -77,8 +77,11 @@ def combine_weights(logw: np.ndarray, logw_object: np.ndarray | float) -> tuple[
     kernels = compiled()
     if kernels is None:
         return combine_weights_numpy(logw, logw_object)
-    lo = np.broadcast_to(np.asarray(logw_object, dtype=np.float64), logw.shape[:1])
-    w, log_mean, ess = kernels.combine_weights(np.ascontiguousarray(logw, dtype=np.float64), np.ascontiguousarray(lo))
+    if np.ndim(logw_object) == 0:
+        logw_object = np.full(logw.shape[0], float(logw_object))
+    w, log_mean, ess = kernels.combine_weights(
+        np.ascontiguousarray(logw, dtype=np.float64), np.ascontiguousarray(logw_object, dtype=np.float64)
+    )
     return w, float(log_mean), float(ess)
 
 
