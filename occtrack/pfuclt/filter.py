@@ -145,6 +145,7 @@ class PFUCLT:
         """Per-robot factors on the stated observation variances (:mod:`occtrack.pfuclt.noise_scale`)."""
         self._suspect_count = np.zeros(N, dtype=np.int64)
         """Consecutive iterations with landmarks at which each robot was suspect of being lost."""
+        self._column_cache: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self.trig: np.ndarray | None = None
         """(M, N, 2) cosine and sine of ``robots``' headings within a full iteration, shared by the
         compiled kernels (:func:`~occtrack.pfuclt.likelihood.heading_trig`); ``None`` outside one."""
@@ -210,16 +211,28 @@ class PFUCLT:
                 else:
                     by_round.append({n: d})
             rounds = [(list(r), list(r.values())) for r in by_round]
-        first = np.asarray(rounds[0][0], dtype=np.int64)
+        first = self._columns(rounds[0][0])[0]
         gaps = t - self.last_odometry[first]
-        for i in np.flatnonzero(gaps > self.settings.robot_lost_after):
-            self._spread_lost_robot(int(first[i]), float(gaps[i]))
+        late = gaps > self.settings.robot_lost_after
+        if late.any():
+            for i in np.flatnonzero(late):
+                self._spread_lost_robot(int(first[i]), float(gaps[i]))
         self.last_odometry[first] = t
         for ns, ds in rounds:
-            idx = np.asarray(ns, dtype=np.int64)
+            idx, alphas = self._columns(ns)
             predict_robots(
-                self.robots, idx, np.asarray(ds, dtype=float), self.alphas[idx], self.settings.odometry_model, self.rng
+                self.robots, idx, np.asarray(ds, dtype=float), alphas, self.settings.odometry_model, self.rng
             )
+
+    def _columns(self, robots: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Robot indices ``robots`` as an array and their odometry alphas, kept for the next iteration
+        (a team usually sends its odometry in the same order every time)."""
+        key = tuple(robots)
+        found = self._column_cache.get(key)
+        if found is None:
+            idx = np.asarray(robots, dtype=np.int64)
+            found = self._column_cache[key] = (idx, self.alphas[idx])
+        return found
 
     # ------------------------------------------------------------------ update
 
