@@ -3,8 +3,9 @@
 For each N a dataset is generated (fixed seed, occlusions on, the generator's defaults) and
 the estimator runs over it twice: once for time (median over the full Algorithm 1 iterations,
 those with observations) and once under :mod:`tracemalloc` for the peak memory of a short run
-(tracing slows numpy down, so the two are kept apart). A least-squares line is fitted to the
-medians against N.
+(tracing slows numpy down, so the two are kept apart). :mod:`tracemalloc` sees numpy's arrays,
+not those made inside the compiled kernels (:mod:`occtrack.pfuclt.kernels`), whose largest are
+(M, 8), (M, N, 3) and (M, K). A least-squares line is fitted to the medians against N.
 """
 
 from __future__ import annotations
