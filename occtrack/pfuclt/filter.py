@@ -51,30 +51,54 @@ import numpy as np
 from occtrack.pfuclt.choices import ObjectModel, RobotRecovery
 from occtrack.pfuclt.diagnostics import RunDiagnostics
 from occtrack.pfuclt.estimator import StepInput, StepResult
+from occtrack.pfuclt.kernels import compiled
 from occtrack.pfuclt.likelihood import (
+    heading_trig,
     landmark_mahalanobis,
     landmark_terms,
-    object_loglik_matrix,
     object_loglik_pairs,
     object_mahalanobis_pairs,
 )
 from occtrack.pfuclt.messages import MessageBuffer
-from occtrack.pfuclt.motion import sample_odometry, team_alphas, wrap_angle
+from occtrack.pfuclt.motion import predict_robots, team_alphas, wrap_angle
 from occtrack.pfuclt.noise_scale import NoiseScale
 from occtrack.pfuclt.object_track import ObjectTrack
-from occtrack.pfuclt.rearrange import greedy_swap, sort_descending
-from occtrack.pfuclt.relocalise import better_poses, reset_poses, suspect_robots
-from occtrack.pfuclt.resample import resample
+from occtrack.pfuclt.observation_inputs import landmark_inputs, object_inputs
+from occtrack.pfuclt.rearrange import object_swap, sort_descending
+from occtrack.pfuclt.relocalise import better_poses, reset_poses
+from occtrack.pfuclt.resample import combine_weights, resample
 from occtrack.pfuclt.robust import (
     OutlierModel,
-    landmark_innovations,
-    nis,
-    object_innovations,
+    landmark_checks,
+    object_gate,
     outliers_by_marginal,
-    outliers_by_moments,
     robust_loglik,
 )
 from occtrack.pfuclt.settings import FilterSettings
+
+
+def particle_estimate(
+    robots: np.ndarray, object_particles: np.ndarray, trig: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (N, 3) and object position (3,): mean of equally weighted particles (robot
+    sub-particles (M, N, 3), object sub-particles (M, 3)), circular mean for theta. One compiled
+    call with numba (:mod:`occtrack.pfuclt.kernels`; ``trig``: :func:`heading_trig` of
+    ``robots`` if already known), else :func:`particle_estimate_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return particle_estimate_numpy(robots, object_particles)
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
+    trig = kernels.heading_trig(robots) if trig is None else trig
+    return kernels.estimate(robots, trig, np.ascontiguousarray(object_particles, dtype=np.float64))
+
+
+def particle_estimate_numpy(robots: np.ndarray, object_particles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`particle_estimate` in numpy."""
+    M = robots.shape[0]
+    est = np.add.reduce(robots, axis=0) / M  # np.mean's overhead is most of its cost here
+    heading = robots[..., 2]
+    est[:, 2] = np.arctan2(np.add.reduce(np.sin(heading), axis=0), np.add.reduce(np.cos(heading), axis=0))
+    return est, np.add.reduce(object_particles, axis=0) / M
 
 
 class PFUCLT:
@@ -99,6 +123,9 @@ class PFUCLT:
         self._lm_xy = np.asarray([landmarks[i] for i in ids], dtype=float).reshape(-1, 2)
         self.alphas = team_alphas(meta, self.robot_ids, settings.odometry_model, settings.odometry_alphas)
         self.outliers = OutlierModel(settings.outlier_probability, settings.outlier_range, settings.outlier_height)
+        enabled = self.outliers.enabled  # the log odds are constants: computed once, not per iteration
+        self._landmark_log_odds = self.outliers.landmark_log_odds() if enabled else np.inf
+        self._object_log_odds = self.outliers.object_log_odds() if enabled else np.inf
         # Initial particle set drawn from the priors of meta.json.
         mean = np.asarray([meta.initial_poses[r] for r in self.robot_ids], dtype=float)
         self.robots = mean + np.asarray(meta.initial_pose_std) * rng.standard_normal((M, N, 3))
@@ -118,6 +145,10 @@ class PFUCLT:
         """Per-robot factors on the stated observation variances (:mod:`occtrack.pfuclt.noise_scale`)."""
         self._suspect_count = np.zeros(N, dtype=np.int64)
         """Consecutive iterations with landmarks at which each robot was suspect of being lost."""
+        self._column_cache: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self.trig: np.ndarray | None = None
+        """(M, N, 2) cosine and sine of ``robots``' headings within a full iteration, shared by the
+        compiled kernels (:func:`~occtrack.pfuclt.likelihood.heading_trig`); ``None`` outside one."""
 
     @property
     def object_particles(self) -> np.ndarray:
@@ -167,48 +198,55 @@ class PFUCLT:
         """
         if not odometry:
             return
-        rounds: list[dict[int, np.ndarray]] = []
-        for n, d in odometry:
-            for r in rounds:
-                if n not in r:
-                    r[n] = d
-                    break
-            else:
-                rounds.append({n: d})
-        for n in rounds[0]:
-            gap = t - self.last_odometry[n]
-            if gap > self.settings.robot_lost_after:
-                self._spread_lost_robot(n, gap)
-            self.last_odometry[n] = t
-        for r in rounds:
-            idx = np.fromiter(r, dtype=np.int64, count=len(r))
-            d = np.asarray([r[n] for n in r], dtype=float)
-            self.robots[:, idx, :] = sample_odometry(
-                self.robots[:, idx, :], d, self.alphas[idx], self.settings.odometry_model, self.rng
+        robots = [n for n, _ in odometry]
+        if len(set(robots)) == len(robots):  # the usual case: one row per robot, one round
+            rounds = [(robots, [d for _, d in odometry])]
+        else:
+            by_round: list[dict[int, np.ndarray]] = []
+            for n, d in odometry:
+                for r in by_round:
+                    if n not in r:
+                        r[n] = d
+                        break
+                else:
+                    by_round.append({n: d})
+            rounds = [(list(r), list(r.values())) for r in by_round]
+        first = self._columns(rounds[0][0])[0]
+        gaps = t - self.last_odometry[first]
+        late = gaps > self.settings.robot_lost_after
+        if late.any():
+            for i in np.flatnonzero(late):
+                self._spread_lost_robot(int(first[i]), float(gaps[i]))
+        self.last_odometry[first] = t
+        for ns, ds in rounds:
+            idx, alphas = self._columns(ns)
+            predict_robots(
+                self.robots, idx, np.asarray(ds, dtype=float), alphas, self.settings.odometry_model, self.rng
             )
 
-    # ------------------------------------------------------------------ update
+    def _columns(self, robots: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Robot indices ``robots`` as an array and their odometry alphas, kept for the next iteration
+        (a team usually sends its odometry in the same order every time)."""
+        key = tuple(robots)
+        found = self._column_cache.get(key)
+        if found is None:
+            idx = np.asarray(robots, dtype=np.int64)
+            found = self._column_cache[key] = (idx, self.alphas[idx])
+        return found
 
-    def _landmark_xy(self, landmark_id: np.ndarray) -> np.ndarray:
-        """Map positions (K, 2) of the landmarks with ids ``landmark_id`` (K,)."""
-        pos = np.searchsorted(self._lm_ids, landmark_id)
-        pos = np.minimum(pos, len(self._lm_ids) - 1)
-        if len(landmark_id) and (len(self._lm_ids) == 0 or np.any(self._lm_ids[pos] != landmark_id)):
-            raise ValueError("landmark observation of a landmark that is not in the map")
-        return self._lm_xy[pos]
+    # ------------------------------------------------------------------ update
 
     def _redraw_object(self, inp: StepInput) -> None:
         """Recovery: redraw a fraction of object sub-particles around the new observation."""
         self.object.redraw(self.robots, inp)
 
-    def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (N, 3) and object position (3,): mean of the (equally weighted) particles,
-        circular mean for theta."""
-        M = self.robots.shape[0]
-        est = np.add.reduce(self.robots, axis=0) / M  # np.mean's overhead is most of its cost here
-        heading = self.robots[..., 2]
-        est[:, 2] = np.arctan2(np.add.reduce(np.sin(heading), axis=0), np.add.reduce(np.cos(heading), axis=0))
-        return est, self.object.estimate()
+    def _estimate(self, trig: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (N, 3) and object position (3,) of the (equally weighted) particles."""
+        return particle_estimate(self.robots, self.object.position, trig)
+
+    def _trig(self) -> np.ndarray | None:
+        """:func:`heading_trig` of the robot sub-particles for the compiled kernels, else ``None``."""
+        return heading_trig(self.robots) if compiled() is not None else None
 
     def _landmark_weights(self, inp: StepInput) -> np.ndarray:
         """Lines 11-15 with the outlier mixture, after re-localising lost robots; (M, N) log weights."""
@@ -216,22 +254,34 @@ class PFUCLT:
         self._vouched = np.zeros(N, dtype=bool)
         if len(inp.landmark_observer) == 0:
             return np.zeros((self.robots.shape[0], N))
-        lm_xy = self._landmark_xy(inp.landmark_id)
         observer, z = inp.landmark_observer, inp.landmark_z
-        cov = inp.landmark_cov * self.noise.scale[observer][:, None]  # learnt factor on the stated noise
-        cut = self.outliers.landmark_cut(cov) if self.outliers.enabled else None
+        # Map positions, the stated noise times the learnt factor, the mixture's cuts.
+        lm_xy, cov, cut = landmark_inputs(
+            self._lm_ids,
+            self._lm_xy,
+            inp.landmark_id,
+            observer,
+            inp.landmark_cov,
+            self.noise.scale,
+            self._landmark_log_odds if self.outliers.enabled else None,
+        )
 
         def weigh():
-            return landmark_terms(self.robots, observer, lm_xy, z, cov, cut)
+            self.trig = self._trig()
+            return landmark_terms(self.robots, observer, lm_xy, z, cov, cut, self.trig)
+
+        def check(d2, logw, h_mean, h_cov):
+            return landmark_checks(
+                d2, logw, h_mean, h_cov, observer, z, cov, self._landmark_log_odds, s.robot_lost_maha
+            )
 
         d2, logw, h_mean, h_cov = weigh()
+        landmark_nis, far, suspect = check(d2, logw, h_mean, h_cov)
         k = int(round(s.robot_recovery_fraction * self.robots.shape[0]))
         if s.robot_recovery == RobotRecovery.LANDMARKS and k:
             reset = False
             # A robot must be suspect at consecutive iterations with landmarks: a gross outlier
             # (independent in time) rarely is, a lost robot stays so.
-            suspect = np.zeros(N, dtype=bool)
-            suspect[suspect_robots(d2, logw, observer, s.robot_lost_maha)] = True
             seen = np.bincount(observer, minlength=N) > 0
             self._suspect_count = np.where(seen, np.where(suspect, self._suspect_count + 1, 0), self._suspect_count)
             for n in np.flatnonzero(suspect & (self._suspect_count >= s.robot_lost_iterations)):
@@ -251,15 +301,12 @@ class PFUCLT:
                     reset = True
             if reset:
                 d2, logw, h_mean, h_cov = weigh()
+                landmark_nis, far, _ = check(d2, logw, h_mean, h_cov)
         # Diagnostics: an observation is an outlier when its likelihood, averaged over the
         # sub-particles, is below the outlier density (the mixture's posterior favours it).
-        nu, S = landmark_innovations(h_mean, h_cov, z, cov)
         outlier = np.zeros(len(observer), dtype=bool)
-        if cut is not None:
-            far, _ = outliers_by_moments(nu, S, self.outliers.landmark_log_odds())
-            if far.any():
-                outlier = far & outliers_by_marginal(d2.T, cut)
-        landmark_nis = nis(nu, S)
+        if cut is not None and far.any():
+            outlier = far & outliers_by_marginal(d2.T, cut)
         self.diagnostics.landmarks(landmark_nis, outlier)
         self.noise.update(observer, landmark_nis)
         # A robot's pose is vouched for when most of its landmark observations agree with it.
@@ -280,10 +327,11 @@ class PFUCLT:
         if obj.needs_redraw(t):
             self._redraw_object(inp)
         observer, z = inp.object_observer, inp.object_z
-        var = inp.object_var * self.noise.scale[observer][:, None]
-        nu, S = object_innovations(self.robots, obj.position, observer, z, var)
-        cut = self.outliers.object_cut(var) if self.outliers.enabled else None
-        far, d2 = outliers_by_moments(nu, S, self.outliers.object_log_odds() if cut is not None else np.inf)
+        var, cut = object_inputs(
+            observer, inp.object_var, self.noise.scale, self._object_log_odds if self.outliers.enabled else None
+        )
+        trig = self.trig
+        far, d2 = object_gate(self.robots, obj.position, observer, z, var, self._object_log_odds, trig)
         disagree = far
         if far.any():
             disagree = far & outliers_by_marginal(
@@ -298,13 +346,12 @@ class PFUCLT:
             return 0.0
         if s.rearrange:
             swap = ~disagree if explained else used
-            ll = object_loglik_matrix(
-                self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood
-            )
-            obj.permute(greedy_swap(ll))  # lines 19-21
+            obj.permute(
+                object_swap(self.robots, obj.position, observer[swap], z[swap], var[swap], s.object_likelihood, trig)
+            )  # lines 19-21
         cut = None if cut is None else cut[used]
         return object_loglik_pairs(
-            self.robots, obj.position, observer[used], z[used], var[used], s.object_likelihood, cut
+            self.robots, obj.position, observer[used], z[used], var[used], s.object_likelihood, cut, trig
         )  # line 22
 
     def step(self, inp: StepInput) -> StepResult:
@@ -320,23 +367,26 @@ class PFUCLT:
             return StepResult(t, est, object_estimate, False)
 
         s = self.settings
+        self.trig = None
         logw = self._landmark_weights(inp)  # lines 11-15
         if s.rearrange:
-            self.robots, logw, _ = sort_descending(self.robots, logw)  # lines 16-18
+            self.robots, logw, order = sort_descending(self.robots, logw)  # lines 16-18
+            if self.trig is not None:
+                self.trig = self.trig[order, np.arange(order.shape[1])]
+        if self.trig is None:
+            self.trig = self._trig()
         seen = len(inp.object_observer) > 0
         logw_object = self._object_step(inp, t) if seen else 0.0  # lines 19-22
-        logwbar = logw_object + logw.sum(axis=1)  # line 23
-        top = logwbar.max()
-        w = np.exp(logwbar - top)
-        # log of the mean unnormalised particle weight (the weights before it were uniform after
-        # the previous resampling): the "sum of weights" W of paper Section V-A, fusion 2.
-        self.log_weight_mean = float(top + np.log(w.mean()))
-        w /= w.sum()  # line 25
-        self.diagnostics.weights(w)
-        idx = resample(w, self.rng, self.settings.resampling)  # line 26
+        # Lines 23-26. The log of the mean unnormalised particle weight (the weights before it were
+        # uniform after the previous resampling) is the "sum of weights" W of paper Section V-A, fusion 2.
+        w, self.log_weight_mean, ess = combine_weights(logw, logw_object)
+        self.diagnostics.effective_sample_size(ess)
+        idx = resample(w, self.rng, s.resampling)  # line 26
         self.robots = self.robots[idx]
+        trig = None if self.trig is None else self.trig[idx]
+        self.trig = None  # the next prediction moves the robots
         self.object.permute(idx)
-        est, object_estimate = self._estimate()
+        est, object_estimate = self._estimate(trig)
         if seen and self.object.last_explained == t and self.object.model == ObjectModel.REGRESSED_VELOCITY:
             self.object.regressor.add(t, object_estimate)
         return StepResult(t, est, object_estimate, True)

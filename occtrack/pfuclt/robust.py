@@ -30,9 +30,13 @@ observed axes (2 for landmarks, 3 for the object) when the stated noise is the t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.relocalise import suspect_robots
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -54,7 +58,8 @@ class OutlierModel:
 
     def _log_odds(self, area_volume: float) -> float:
         """log((1 - eps) / (eps u)) with u = 1 / ``area_volume``."""
-        return float(np.log1p(-self.probability) - np.log(self.probability) + np.log(area_volume))
+        # math, not numpy: on scalars it is the same libm call without numpy's per-call overhead
+        return math.log1p(-self.probability) - math.log(self.probability) + math.log(area_volume)
 
     def landmark_log_odds(self) -> float:
         """log((1 - eps) / (eps u)) of a landmark observation."""
@@ -179,3 +184,70 @@ def outliers_by_moments(nu: np.ndarray, S: np.ndarray, log_odds: float) -> tuple
     """
     d2 = nis(nu, S)
     return 0.5 * d2 + 0.5 * (nu.shape[1] * LOG_2PI + _logdet(S)) > log_odds, d2
+
+
+def landmark_checks(
+    d2: np.ndarray,
+    logw: np.ndarray,
+    h_mean: np.ndarray,
+    h_cov: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    cov: np.ndarray,
+    log_odds: float,
+    lost_maha: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What line 13's terms (``d2`` (M, K), ``logw`` (M, N), ``h_mean``, ``h_cov`` of
+    :func:`occtrack.pfuclt.likelihood.landmark_terms`) tell about K landmark observations: their
+    NIS (K,), which are outliers by their moments (:func:`outliers_by_moments` with ``log_odds``,
+    (K,)) and which robots are suspect of being lost (:func:`occtrack.pfuclt.relocalise.suspect_robots`
+    with ``lost_maha``, (N,) bool). One compiled call with numba, else :func:`landmark_checks_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return landmark_checks_numpy(d2, logw, h_mean, h_cov, observer, z, cov, log_odds, lost_maha)
+    return kernels.landmark_checks(
+        d2, logw, h_mean, h_cov, np.ascontiguousarray(observer, dtype=np.int64), z, cov, float(log_odds), lost_maha
+    )
+
+
+def landmark_checks_numpy(d2, logw, h_mean, h_cov, observer, z, cov, log_odds, lost_maha):
+    """:func:`landmark_checks` in numpy."""
+    nu, S = landmark_innovations(h_mean, h_cov, z, cov)
+    far, d2_nis = outliers_by_moments(nu, S, log_odds)
+    suspect = np.zeros(logw.shape[1], dtype=bool)
+    suspect[suspect_robots(d2, logw, observer, lost_maha)] = True
+    return d2_nis, far, suspect
+
+
+def object_gate(
+    robots: np.ndarray,
+    object_particles: np.ndarray,
+    observer: np.ndarray,
+    z: np.ndarray,
+    var: np.ndarray,
+    log_odds: float,
+    trig: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(outliers by their moments (J,), NIS (J,)) of J object observations: :func:`outliers_by_moments`
+    of :func:`object_innovations` (arguments as there). One compiled call with numba (``trig``:
+    the headings' cosine and sine, :func:`occtrack.pfuclt.likelihood.heading_trig`, if already
+    known), else :func:`object_gate_numpy`."""
+    kernels = compiled()
+    if kernels is None:
+        return object_gate_numpy(robots, object_particles, observer, z, var, log_odds)
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
+    return kernels.object_gate(
+        robots,
+        kernels.heading_trig(robots) if trig is None else trig,
+        np.ascontiguousarray(object_particles, dtype=np.float64),
+        np.ascontiguousarray(observer, dtype=np.int64),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(var, dtype=np.float64),
+        float(log_odds),
+    )
+
+
+def object_gate_numpy(robots, object_particles, observer, z, var, log_odds):
+    """:func:`object_gate` in numpy."""
+    nu, S = object_innovations(robots, object_particles, observer, z, var)
+    return outliers_by_moments(nu, S, log_odds)
