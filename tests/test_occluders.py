@@ -1,7 +1,9 @@
 """Static occluders (``[[occluders]]``): prisms that hide what is behind them from every camera,
 in the planner's signed distance and the simulator's truth; checked against shapely."""
 
+import json
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -213,3 +215,110 @@ def test_on_the_wall_scenario_ours_tracks_better_than_no_occlusion():
         ]
     assert np.mean(errors["ours"]) < 0.9 * np.mean(errors["no-occlusion"])
     assert max(errors["ours"]) < 0.1  # and it never loses the target
+
+
+def test_wall_loop_hides_the_target_across_the_wall_as_its_header_says():
+    """scenarios/wall_loop.toml: a quadrotor at altitude z, d m from the target across the wall
+    (target 0.3 m from its face, at the wall's middle), sees it exactly when d < 0.3 z (the sight
+    line crosses the face at 0.3 z / d m, the wall is 1 m high), up to the edge of its view."""
+    scenario = load_scenario("wall_loop")
+    model = TeamModel.from_scenario(scenario)
+    labels = [m.label for m in model.measurements]
+    column = labels.index("q0->target")
+    checked = 0
+    for z in (1.2, 1.6, 2.4):
+        for d in np.linspace(0.05, 0.65 * z, 23):
+            if abs(d - 0.3 * z) < 1e-3:
+                continue
+            x = np.zeros(model.layout.dim)
+            x[:9] = [0.0, -0.35 + d, z, 5.0, 5.0, 3.0, -5.0, 5.0, 3.0]  # q1, q2 far away
+            x[9:11] = [0.0, -0.35]
+            visible = bool(true_visibility(model, x)[column])
+            assert visible == (d < 0.3 * z), (z, d)
+            assert visible == (not hidden_by_prism(x[:3], [0.0, -0.35, 0.0], scenario.occluders[0].polygon, 1.0))
+            checked += 1
+    assert checked > 60
+
+
+def _log_of(positions, target):
+    from types import SimpleNamespace
+
+    steps = len(positions) - 1
+    return SimpleNamespace(quads_true=positions, target_true=target, steps=steps)
+
+
+def test_the_occluder_experiment_counts_what_shapely_counts():
+    """``occluder_shadows`` (the simulator's test with the walls alone) against shapely's
+    segment-through-prism test, and ``across_occluders`` against Liang-Barsky clipping, on random
+    positions around the wall of wall_loop."""
+    from occtrack.experiments.occluders import across_occluders, occluder_shadows
+    from occtrack.models import GLOBAL_CAMERA, TARGET
+
+    scenario = load_scenario("wall_loop")
+    model = TeamModel.from_scenario(scenario)
+    rng = np.random.default_rng(19)
+    steps = 400
+    quads = np.column_stack(
+        [
+            rng.uniform(-1.6, 1.6, 3 * (steps + 1)),
+            rng.uniform(-1.0, 1.0, 3 * (steps + 1)),
+            rng.uniform(0.3, 2.5, 3 * (steps + 1)),
+        ]
+    ).reshape(steps + 1, 3, 3)
+    target = np.column_stack(
+        [rng.uniform(-1.5, 1.5, steps + 1), rng.choice([-1, 1], steps + 1) * rng.uniform(0.06, 0.6, steps + 1)]
+    )
+    log = _log_of(quads, np.column_stack([target, np.zeros((steps + 1, 2))]))
+    in_view, hidden = occluder_shadows(model, log)
+    wall = scenario.occluders[0]
+    hidden_seen = 0
+    for k in range(steps):
+        for column, m in enumerate(model.measurements):
+            camera = model.global_camera if m.camera == GLOBAL_CAMERA else quads[k + 1, m.camera]
+            body = [*target[k + 1], 0.0] if m.body == TARGET else quads[k + 1, m.body]
+            view = model.camera_model(m.camera).view
+            frustum = float(signed_distance_to_view(list(camera), list(body), [], view, RADIUS)) < 0
+            assert in_view[k, column] == frustum
+            assert hidden[k, column] == (frustum and hidden_by_prism(camera, body, wall.polygon, wall.height))
+            hidden_seen += hidden[k, column]
+    assert hidden_seen > 100
+
+    def crosses(a, b, x0=-1.2, x1=1.2, y0=-0.05, y1=0.05):  # Liang-Barsky: does segment a-b meet the box?
+        low, high = 0.0, 1.0
+        for p, q in (
+            (a[0] - b[0], a[0] - x0),
+            (b[0] - a[0], x1 - a[0]),
+            (a[1] - b[1], a[1] - y0),
+            (b[1] - a[1], y1 - a[1]),
+        ):
+            if p == 0:
+                if q < 0:
+                    return False
+            elif p < 0:
+                low = max(low, q / p)
+            else:
+                high = min(high, q / p)
+        return low <= high
+
+    across = across_occluders(scenario, log)
+    expected = np.array([[crosses(quads[k + 1, i, :2], target[k + 1]) for i in range(3)] for k in range(steps)])
+    np.testing.assert_array_equal(across, expected)
+    assert 0.1 < expected.mean() < 0.9
+
+
+def test_the_occluder_experiment_writes_its_table(tmp_path, capsys):
+    from occtrack.cli import main
+
+    out = tmp_path / "occ"
+    argv = ["experiment", "occluders", "--runs", "1", "--steps", "8", "--workers", "1", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    table = (out / "occluders.md").read_text()
+    assert "| yes | ours |" in table and "| no | no-occlusion |" in table
+    payload = json.loads((out / "occluders.json").read_text())
+    cell = payload["cells"]["occluders/ours"]
+    assert len(cell["target_behind_occluder"]) == 3 and all(0.0 <= f <= 1.0 for f in cell["across_occluder"])
+    assert len(payload["figures"]) == 5 and all(Path(f).is_file() for f in payload["figures"])
+    capsys.readouterr()
+    assert main(["experiment", "occluders", "--scenario", "figure8", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("--scenario figure8: has no [[occluders]]") and "\n" not in err

@@ -59,6 +59,56 @@ def register(subparsers) -> None:
         sub.set_defaults(handler=run_experiment, experiment_name=name)
     _register_robustness(names)
     _register_decentralised(names)
+    _register_occluders(names)
+
+
+def _register_occluders(names) -> None:
+    description = (
+        "static occluders: ours and no-occlusion on a scenario with [[occluders]] and without them; tracking "
+        "error and, per quadrotor, how often the target was behind a wall in its view (docs/planner.md)"
+    )
+    sub = names.add_parser("occluders", help=description, description=description)
+    sub.add_argument(
+        "--scenario", default="wall_loop", help="scenario with [[occluders]], name or TOML file (default wall_loop)"
+    )
+    sub.add_argument("--runs", type=int, default=10, help="seeded runs per cell; run k uses seed S + k (default 10)")
+    sub.add_argument("--seed", type=seed, default=0, help="seed S of the first run, >= 0 (default 0)")
+    sub.add_argument("--steps", type=int, default=None, help="steps per run (default: the scenario's)")
+    sub.add_argument(
+        "--methods",
+        default="ours,no-occlusion",
+        help="comma-separated planners; the first is compared with each other per seed (default ours,no-occlusion)",
+    )
+    sub.add_argument(
+        "--out", type=Path, default=Path("runs") / "occluders", help="output folder (default runs/occluders)"
+    )
+    _overwrite_option(sub)
+    sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    quiet_option(sub)
+    sub.set_defaults(handler=run_occluders_experiment)
+
+
+def run_occluders_experiment(args: argparse.Namespace) -> int:
+    from occtrack.errors import InputError
+    from occtrack.experiments.occluders import OccluderOptions, run_occluder_experiment
+    from occtrack.scenario import load_scenario
+    from occtrack.sim.planner_registry import check_planner_name
+
+    if args.runs < 1 or args.workers < 1 or (args.steps is not None and args.steps < 1):
+        raise InputError("--runs, --workers and --steps: must be >= 1")
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    if not methods:
+        raise InputError("--methods: give at least one name")
+    for method in methods:
+        check_planner_name(method, "--methods")
+    if not load_scenario(args.scenario).occluders:
+        raise InputError(f"--scenario {args.scenario}: has no [[occluders]]")
+    _prepare(args, "occluders")
+    options = OccluderOptions(args.scenario, args.runs, args.seed, args.steps, args.workers, args.quiet, methods)
+    payload = run_occluder_experiment(args.out, options)
+    print((args.out / "occluders.md").read_text())
+    print(f"wrote {args.out}/occluders.json, occluders.md and {len(payload['figures'])} figures")
+    return 0
 
 
 def _register_decentralised(names) -> None:
