@@ -12,7 +12,7 @@ runs without them, where they say what the same positions would have lost):
   quadrotor to the target crosses an occluder's footprint (it is on the other side of a wall);
 * ``quads_behind_occluder_global``: the fraction of (step, quadrotor) pairs on which the
   quadrotor is inside the global camera's frustum but in an occluder's shadow;
-* ``target_seen``: the fraction of steps on which some camera truly saw the target;
+* ``target_seen``: the fraction of steps on which some quadrotor truly saw the target;
 * the tracking error (mean, max) and losses, with per-seed paired differences of the mean error.
 
 Writes ``occluders.json``, ``occluders.md``, ``occluders_timeline.png`` (seed ``seed``: per
