@@ -150,6 +150,14 @@ def register(subparsers) -> None:
         help="object vertical acceleration std, m/s^2 (default: meta.json's target_vertical_accel_std, else 20)",
     )
     e.add_argument(
+        "--object-shrinkage",
+        type=bounded(0.0, 1.0, open_low=True),
+        default=None,
+        metavar="A",
+        help="Liu-West shrinkage of the object sub-particles after each resampling, in (0, 1]; 1: none, the "
+        "paper's Algorithm 1 (default: Silverman's bandwidth, 0.84 for 250 particles; docs/pfuclt.md)",
+    )
+    e.add_argument(
         "--outlier-probability",
         type=bounded(0.0, 1.0, open_high=True),
         default=0.05,
@@ -271,6 +279,7 @@ def run_estimate(args) -> int:
         object_model=args.object_model,
         accel_std=args.accel_std,
         vertical_accel_std=args.vertical_accel_std,
+        object_shrinkage=args.object_shrinkage,
         outlier_probability=args.outlier_probability,
         outlier_range=args.outlier_range,
         outlier_height=args.outlier_height,

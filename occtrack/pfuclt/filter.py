@@ -386,6 +386,7 @@ class PFUCLT:
         trig = None if self.trig is None else self.trig[idx]
         self.trig = None  # the next prediction moves the robots
         self.object.permute(idx)
+        self.object.regularise(idx)
         est, object_estimate = self._estimate(trig)
         if seen and self.object.last_explained == t and self.object.model == ObjectModel.REGRESSED_VELOCITY:
             self.object.regressor.add(t, object_estimate)

@@ -35,6 +35,14 @@ from occtrack.pfuclt.object_motion import VERTICAL_ACCEL_STD, ObjectDynamics, pr
 from occtrack.pfuclt.settings import FilterSettings
 
 
+def silverman_shrinkage(particles: int, dim: int) -> float:
+    """Liu-West shrinkage ``a = sqrt(1 - h^2)`` for Silverman's bandwidth of a Gaussian kernel,
+    ``h = (4 / (M (d + 2)))^(1 / (d + 4))`` (the regularised particle filter's optimal bandwidth,
+    Musso, Oudjane and Le Gland 2001), for ``M`` particles of a ``d``-dimensional state."""
+    h = (4.0 / (particles * (dim + 2))) ** (1.0 / (dim + 4))
+    return float(np.sqrt(max(0.0, 1.0 - h * h)))
+
+
 class ObjectTrack:
     """Object sub-particles and their motion model, for one PF-UCLT instance."""
 
@@ -60,6 +68,9 @@ class ObjectTrack:
         """(M, 3) their velocities, m/s (``constant-velocity`` only, else ``None``)."""
         if self.model == ObjectModel.CONSTANT_VELOCITY:
             self.velocity = settings.object_velocity_std * rng.standard_normal((M, 3))
+        dim = 3 if self.velocity is None else 6
+        self.shrinkage = silverman_shrinkage(M, dim) if settings.object_shrinkage is None else settings.object_shrinkage
+        """Liu-West shrinkage ``a`` of :meth:`regularise` (1: none)."""
         self.regressor = VelocityRegressor(settings.velocity_window, max_age=settings.object_lost_after)
         self.last_explained = float(t0)
         """Time of the last iteration in which an object observation passed the gate, s."""
@@ -88,6 +99,30 @@ class ObjectTrack:
         self.position = self.position[order]
         if self.velocity is not None:
             self.velocity = self.velocity[order]
+
+    def regularise(self, resampled: np.ndarray) -> None:
+        """Liu-West kernel shrinkage of the resampled sub-particles (positions and velocities):
+        ``x <- a x + (1 - a) mean + sqrt(1 - a^2) L n``, ``L L^T`` their covariance, ``n`` standard
+        normal. It keeps the cloud's mean and covariance and spreads the copies that resampling
+        made of one row, which the object's own process noise (small for a slow object) would
+        not do (Liu and West 2001, the regularised particle filter's moment-preserving form).
+        ``resampled`` are the rows resampling kept; without a copied row nothing is done."""
+        a = self.shrinkage
+        state = self.position if self.velocity is None else np.hstack([self.position, self.velocity])
+        if a >= 1.0 or len(state) <= state.shape[1] or np.bincount(resampled, minlength=1).max() <= 1:
+            return
+        mean = state.mean(axis=0)
+        centred = state - mean
+        cov = centred.T @ centred / (len(state) - 1)
+        cov[np.diag_indices_from(cov)] += 1e-12
+        try:
+            L = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:  # a degenerate cloud (NaN or not positive): leave it
+            return
+        moved = mean + a * centred + self.rng.standard_normal(state.shape) @ (np.sqrt(1.0 - a * a) * L.T)
+        self.position = np.ascontiguousarray(moved[:, :3])
+        if self.velocity is not None:
+            self.velocity = np.ascontiguousarray(moved[:, 3:])
 
     def needs_redraw(self, t: float) -> bool:
         """An observation arrived after more than ``object_lost_after`` s unexplained, or after

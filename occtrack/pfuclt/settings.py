@@ -62,6 +62,12 @@ class FilterSettings:
     ``object_max_height``, back inside (``constant-velocity``)."""
     object_max_height: float = 3.0
     """The highest the object goes, m (a ball kicked at 7 m/s rises 2.5 m)."""
+    object_shrinkage: float | None = None
+    """Liu-West kernel shrinkage ``a`` of the object sub-particles after each resampling
+    (:meth:`~occtrack.pfuclt.object_track.ObjectTrack.regularise`), in (0, 1]; 1: none (the
+    paper's Algorithm 1); None: from Silverman's bandwidth for the particle count and the object
+    state's dimension (:func:`~occtrack.pfuclt.object_track.silverman_shrinkage`, 0.84 for 250
+    particles and a 6-D state)."""
     velocity_window: int = 10
     """Number of recent object estimates in the velocity regression (``regressed-velocity``)."""
     outlier_probability: float = 0.05
@@ -140,6 +146,8 @@ class FilterSettings:
             raise ValueError("noise_scale_rate must be >= 0 and noise_scale_max >= 1")
         if self.object_lost_iterations < 0:
             raise ValueError(f"object_lost_iterations must be >= 0, got {self.object_lost_iterations}")
+        if self.object_shrinkage is not None and not 0.0 < self.object_shrinkage <= 1.0:
+            raise ValueError(f"object_shrinkage must be in (0, 1], got {self.object_shrinkage}")
         if not self.object_velocity_std >= 0.0:
             raise ValueError(f"object_velocity_std must be non-negative, got {self.object_velocity_std}")
         if not self.robot_lost_maha > 0.0:
