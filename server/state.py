@@ -57,12 +57,16 @@ class StateStore:
         row = self._db.execute("SELECT state FROM teams WHERE prefix = ? AND team = ?", (self.prefix, team)).fetchone()
         if row is None:
             return None
-        state = json.loads(row[0])
-        return {
-            "belief": state["belief"].encode() if state.get("belief") else None,
-            "options": state.get("options", {}),
-            "plan": state["plan"].encode() if state.get("plan") else None,
-        }
+        try:
+            state = json.loads(row[0])
+            return {
+                "belief": state["belief"].encode() if state.get("belief") else None,
+                "options": dict(state.get("options") or {}),
+                "plan": state["plan"].encode() if state.get("plan") else None,
+            }
+        except (ValueError, TypeError, AttributeError, KeyError) as exc:  # not a row this module wrote
+            log.warning("team %s: its stored state is not readable and is ignored (%s)", team, exc)
+            return None
 
     def note(self, team: str, belief: bytes | None = None, options: dict | None = None, plan: bytes | None = None):
         """Record a change of ``team`` (written at the next :meth:`flush`)."""
@@ -129,6 +133,9 @@ def resume_warm_start(store: StateStore, team_name: str, planner, request) -> bo
         resume_from(previous.plan)
     except (ValueError, SchemaError) as exc:  # another shape or settings: plan from scratch
         log.info("team %s: the stored plan is not used (%s)", team_name, exc)
+        return False
+    except Exception as exc:  # a row written by something else: never keeps a team from planning
+        log.warning("team %s: the stored plan is not readable (%s: %s)", team_name, type(exc).__name__, exc)
         return False
     log.info("team %s resumes its planner from the stored plan of t = %g", team_name, previous.t)
     return True

@@ -173,3 +173,26 @@ def test_resume_from_sets_the_next_warm_start_to_the_plan_shifted():
         assert "shape" in str(exc)
     else:
         raise AssertionError("a plan of another shape was accepted")
+
+
+def test_an_unreadable_stored_row_is_ignored_and_the_team_plans(tmp_path):
+    """A row not written by the store (another program, a partial write) never keeps a team from
+    planning: it is ignored, and the team's next write replaces it."""
+    from server.planner_settings import ServiceSettings
+    from server.testing import running_service
+
+    path = tmp_path / "state.db"
+    StateStore(path, "occtrack").close()
+    with contextlib.closing(sqlite3.connect(path)) as db, db:
+        db.execute("INSERT INTO teams VALUES ('occtrack', 'odd', '[1, 2', 0.0)")
+        db.execute("INSERT INTO teams VALUES ('occtrack', 'list', '[1, 2]', 0.0)")
+        db.execute("""INSERT INTO teams VALUES ('occtrack', 'badplan', '{"plan": "{\\"t\\": []}"}', 0.0)""")
+    request = plan_requests(1)[0]
+    with running_service(ServiceSettings(state_path=path)) as (service, endpoint):
+        for team in ("odd", "list", "badplan"):
+            with PlannerClient(team, endpoint, release_on_close=False) as client:
+                assert client.plan(request, timeout=60.0).u.shape == (3, 3)
+        assert service.stats.warm_starts_resumed == 0
+    again = StateStore(path, "occtrack")
+    assert json.loads(again.load("odd")["plan"])["t"] == request.t  # replaced by the new plan
+    again.close()
