@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
+#: Set by ``serve planner --workers N`` for its workers: the supervising process's id.
+SUPERVISOR_PID_ENV = "OCCTRACK_SUPERVISOR_PID"
+
 
 class SignalStop:
     """A stop flag that signal handlers may set: ``threading.Event.set`` takes a plain lock,
@@ -48,4 +51,26 @@ def serve_until_signal(run) -> Any:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    stop_when_supervisor_exits(stop)
     return run(stop)
+
+
+def stop_when_supervisor_exits(stop: SignalStop, poll_s: float = 0.2) -> None:
+    """For a worker of ``serve planner --workers N``: set ``stop`` once its supervising process
+    (:data:`SUPERVISOR_PID_ENV`) is no longer its parent, e.g. after a SIGKILL that left the
+    supervisor no time to stop its workers. Nothing for a process started otherwise."""
+    import os
+    import threading
+
+    value = os.environ.pop(SUPERVISOR_PID_ENV, "")  # not inherited by this process's own children
+    if not value.isdigit():
+        return
+    supervisor = int(value)
+
+    def watch() -> None:
+        while not stop.wait(poll_s):
+            if os.getppid() != supervisor:
+                stop.set()
+                return
+
+    threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()

@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+from server.signals import SUPERVISOR_PID_ENV
+
 log = logging.getLogger("occtrack.server.workers")
 
 
@@ -59,7 +61,9 @@ def worker_command(args: argparse.Namespace, connect: list[str]) -> list[str]:
 
 
 def _start(command: list[str]) -> tuple[subprocess.Popen, str]:
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    # The worker stops when this process is gone (server.signals), also after a SIGKILL here.
+    env = {**os.environ, SUPERVISOR_PID_ENV: str(os.getpid())}
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
     line = child.stdout.readline()
     if "occtrack planner service" not in line:
         child.kill()

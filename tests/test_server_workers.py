@@ -86,3 +86,35 @@ def test_workers_share_the_teams_and_are_restarted(tmp_path):
         assert "occtrack planner service stopped: 2 workers" in log.read_text()
     finally:
         reap(process)
+
+
+def _alive(pid):
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def test_workers_stop_when_their_supervisor_is_killed(tmp_path):
+    """SIGKILL leaves the supervising process no time to stop its workers: they notice that
+    their parent is gone and stop themselves (no orphan keeps planning or holding its port)."""
+    endpoint = loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "2", "--listen", endpoint]
+    log, workers = tmp_path / "service.log", []
+    with open(log, "w") as err:
+        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
+    try:
+        line = read_line(process, 90.0) or ""
+        assert "2 workers" in line, (line, log.read_text())
+        workers = [int(pid) for pid in Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()]
+        assert len(workers) == 2 and all(_alive(pid) for pid in workers)
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=20.0)
+        assert wait_for(lambda: not any(_alive(pid) for pid in workers), 60.0, poll_s=0.1), log.read_text()
+    finally:
+        reap(process)
+        for pid in workers:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
