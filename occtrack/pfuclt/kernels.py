@@ -35,3 +35,21 @@ def compiled():
             else:
                 _compiled = kernels_numba
     return _compiled or None
+
+
+def object_kernel_arguments(kernels, robots, trig, object_particles, observer, z, var) -> tuple:
+    """The leading arguments, as contiguous arrays of the kernels' dtypes, of the compiled
+    kernels over J object observations (gate, swap, line 22): robots (M, N, 3), the headings'
+    cosine and sine (computed if ``trig`` is None), object particles (M, 3), observer (J,),
+    z (J, 3), var (J, 3)."""
+    import numpy as np
+
+    robots = np.ascontiguousarray(robots, dtype=np.float64)
+    return (
+        robots,
+        kernels.heading_trig(robots) if trig is None else trig,
+        np.ascontiguousarray(object_particles, dtype=np.float64),
+        np.ascontiguousarray(observer, dtype=np.int64),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(var, dtype=np.float64),
+    )

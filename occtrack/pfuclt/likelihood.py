@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectLikelihood, values
-from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.kernels import compiled, object_kernel_arguments
 from occtrack.pfuclt.robust import robust_loglik
 
 OBJECT_LIKELIHOODS = values(ObjectLikelihood)
@@ -197,12 +197,7 @@ def object_loglik_pairs(
     if kernels is not None and combine == ObjectLikelihood.PRODUCT:
         robust = cut is not None
         return kernels.object_pairs(
-            np.ascontiguousarray(robots, dtype=np.float64),
-            heading_trig(robots) if trig is None else trig,
-            np.ascontiguousarray(object_particles, dtype=np.float64),
-            np.ascontiguousarray(observer, dtype=np.int64),
-            np.ascontiguousarray(z, dtype=np.float64),
-            np.ascontiguousarray(var, dtype=np.float64),
+            *object_kernel_arguments(kernels, robots, trig, object_particles, observer, z, var),
             np.ascontiguousarray(cut if robust else np.zeros(len(observer)), dtype=np.float64),
             robust,
         )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from occtrack.pfuclt.choices import ObjectLikelihood
-from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.kernels import compiled, object_kernel_arguments
 from occtrack.pfuclt.likelihood import object_loglik_matrix
 
 
@@ -79,15 +79,7 @@ def object_swap(
     kernels = compiled()
     if kernels is None or combine != ObjectLikelihood.PRODUCT:
         return greedy_swap(object_loglik_matrix(robots, object_particles, observer, z, var, combine))
-    robots = np.ascontiguousarray(robots, dtype=np.float64)
-    return kernels.object_swap(
-        robots,
-        kernels.heading_trig(robots) if trig is None else trig,
-        np.ascontiguousarray(object_particles, dtype=np.float64),
-        np.ascontiguousarray(observer, dtype=np.int64),
-        np.ascontiguousarray(z, dtype=np.float64),
-        np.ascontiguousarray(var, dtype=np.float64),
-    )
+    return kernels.object_swap(*object_kernel_arguments(kernels, robots, trig, object_particles, observer, z, var))
 
 
 def object_swap_numpy(robots, object_particles, observer, z, var, combine=ObjectLikelihood.PRODUCT) -> np.ndarray:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from occtrack.pfuclt.kernels import compiled
+from occtrack.pfuclt.kernels import compiled, object_kernel_arguments
 from occtrack.pfuclt.relocalise import suspect_robots
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -235,16 +235,8 @@ def object_gate(
     kernels = compiled()
     if kernels is None:
         return object_gate_numpy(robots, object_particles, observer, z, var, log_odds)
-    robots = np.ascontiguousarray(robots, dtype=np.float64)
-    return kernels.object_gate(
-        robots,
-        kernels.heading_trig(robots) if trig is None else trig,
-        np.ascontiguousarray(object_particles, dtype=np.float64),
-        np.ascontiguousarray(observer, dtype=np.int64),
-        np.ascontiguousarray(z, dtype=np.float64),
-        np.ascontiguousarray(var, dtype=np.float64),
-        float(log_odds),
-    )
+    arguments = object_kernel_arguments(kernels, robots, trig, object_particles, observer, z, var)
+    return kernels.object_gate(*arguments, float(log_odds))
 
 
 def object_gate_numpy(robots, object_particles, observer, z, var, log_odds):
