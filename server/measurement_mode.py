@@ -45,7 +45,7 @@ class MeasurementMode:
                         # The factor the filter learnt on the target's acceleration noise (occtrack.maneuver).
                         "accel_log_scale": team.estimator.adaptation.log_scale,
                     }
-                    self._state.note(name, belief=belief.encode(), options=options)
+                    self._state.note(name, belief=belief, options=options)
                 if team.estimate is None:
                     team.estimate = self._session.declare_publisher(
                         self._key(name, TeamLeaf.ESTIMATE), encoding=ENCODING

@@ -375,7 +375,7 @@ class PlannerService(MeasurementMode, ShardMember, TeamRelease, ZenohService):
             target_cov_trace=max(0.0, float(target_cov_trace(team.model, request.cov))),
         )
         if self._state is not None:
-            self._state.note(team_name, plan=reply.encode())
+            self._state.note(team_name, plan=reply)
         return reply
 
 

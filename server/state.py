@@ -53,7 +53,8 @@ class StateStore:
 
     def _load(self, team: str) -> dict | None:
         if team in self._dirty:
-            return dict(self._dirty[team])
+            state = self._dirty[team]
+            return {**state, "belief": _encoded(state["belief"]), "plan": _encoded(state["plan"])}
         row = self._db.execute("SELECT state FROM teams WHERE prefix = ? AND team = ?", (self.prefix, team)).fetchone()
         if row is None:
             return None
@@ -68,10 +69,12 @@ class StateStore:
             log.warning("team %s: its stored state is not readable and is ignored (%s)", team, exc)
             return None
 
-    def note(self, team: str, belief: bytes | None = None, options: dict | None = None, plan: bytes | None = None):
-        """Record a change of ``team`` (written at the next :meth:`flush`)."""
+    def note(self, team: str, belief=None, options: dict | None = None, plan=None):
+        """Record a change of ``team`` (written at the next :meth:`flush`). ``belief`` and ``plan``
+        are bytes or messages with ``encode()``, encoded only when written or read: a team that
+        plans at 10 Hz is encoded twice a second, not at every plan."""
         with self._lock:
-            state = self._load(team) or {"belief": None, "options": {}, "plan": None}  # a change to the stored row
+            state = self._dirty.get(team) or self._load(team) or {"belief": None, "options": {}, "plan": None}
             if belief is not None:
                 state["belief"] = belief
             if options is not None:
@@ -92,9 +95,9 @@ class StateStore:
                     continue
                 text = {
                     "version": 1,
-                    "belief": state["belief"].decode() if state["belief"] else None,
+                    "belief": _encoded(state["belief"]).decode() if state["belief"] else None,
                     "options": state["options"],
-                    "plan": state["plan"].decode() if state["plan"] else None,
+                    "plan": _encoded(state["plan"]).decode() if state["plan"] else None,
                 }
                 rows.append((self.prefix, team, json.dumps(text), time.time()))
             self._dirty.clear()
@@ -113,6 +116,11 @@ class StateStore:
         self.flush(force=True)
         with self._lock:
             self._db.close()
+
+
+def _encoded(message) -> bytes | None:
+    """``message`` as bytes: itself, or its ``encode()``."""
+    return message if message is None or isinstance(message, bytes) else message.encode()
 
 
 def resume_warm_start(store: StateStore, team_name: str, planner, request) -> bool:
