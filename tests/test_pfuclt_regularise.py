@@ -1,13 +1,12 @@
 """Liu-West shrinkage of the object sub-particles (ObjectTrack.regularise): the bandwidth in
-closed form, the cloud's moments kept, and, on team data written here without occtrack's
-generator (a slow ball that stays on the ground, its noise stated truly), an object estimate
-within twice the joint EKF's error, and better than without it."""
+closed form, the cloud's moments kept, and, on team data of the independent writer
+(tests/team_writer.py: a ball rolling with a small stated acceleration, no kicks), an object
+estimate within twice the joint EKF's error, and better than without it."""
 
-import csv
-import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +16,9 @@ from occtrack.pfuclt.metrics import summarize
 from occtrack.pfuclt.object_track import ObjectTrack, silverman_shrinkage
 from occtrack.pfuclt.runner import run_method
 from occtrack.pfuclt.settings import FilterSettings
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from team_writer import TeamSpec, write_team_dataset  # noqa: E402
 
 
 def test_silverman_shrinkage_closed_form():
@@ -83,98 +85,17 @@ def test_cli_names_the_option_on_a_bad_value(tmp_path):
     assert run.returncode == 2 and "--object-shrinkage" in run.stderr and "Traceback" not in run.stderr
 
 
-def write_team_data(out, seed, duration=20.0):
-    """Three robots on smooth paths, odometry at 20 Hz and observations at 10 Hz in the documented
-    format, a ball rolling slowly on the ground (velocity random walk, 0.02 m/s per 0.05 s)."""
-    rng = np.random.default_rng(seed)
-    out.mkdir(parents=True)
-    landmarks = np.column_stack([rng.uniform(-4.5, 4.5, 8), rng.uniform(-3.5, 3.5, 8)])
-    alphas, robots, dt = [0.02, 0.005, 0.02, 0.005], [1, 2, 3], 0.05
-    poses = {r: np.array([rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(-math.pi, math.pi)]) for r in robots}
-    initial = {str(r): poses[r].tolist() for r in robots}
-    ball, velocity = np.zeros(2), np.array([0.24, 0.15])
-    rows = {k: [] for k in ("odometry", "landmark_obs", "target_obs", "truth_robots", "truth_target")}
-    for k in range(1, int(round(duration / dt)) + 1):
-        t = round(k * dt, 6)
-        for r in robots:
-            x, y, th = poses[r]
-            v, w = 0.4 + 0.2 * math.sin(0.3 * t + r), 0.4 * math.sin(0.2 * t + 2 * r)
-            if abs(x) > 3.5 or abs(y) > 2.5:
-                w = 0.8 * math.sin(math.atan2(-y, -x) - th)
-            new = np.array(
-                [x + v * dt * math.cos(th + w * dt / 2), y + v * dt * math.sin(th + w * dt / 2), th + w * dt]
-            )
-            trans = math.hypot(*(new[:2] - poses[r][:2]))
-            rot1 = (math.atan2(new[1] - y, new[0] - x) - th + math.pi) % (2 * math.pi) - math.pi
-            rot2 = new[2] - th - rot1
-            a1, a2, a3, a4 = alphas
-            rot1 += rng.normal(0, math.sqrt(a1 * rot1**2 + a2 * trans**2))
-            trans += rng.normal(0, math.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)))
-            rot2 += rng.normal(0, math.sqrt(a1 * rot2**2 + a2 * trans**2))
-            rows["odometry"].append((t, r, trans * math.cos(rot1), trans * math.sin(rot1), rot1 + rot2))
-            poses[r] = new
-        velocity = velocity + 0.3 * rng.normal(0, 0.02, 2)
-        ball = np.clip(ball + velocity * dt, [-4.5, -3.5], [4.5, 3.5])
-        if k % 2:
-            continue
-        rows["truth_target"].append((t, ball[0], ball[1], 0.11))
-        for r in robots:
-            x, y, th = poses[r]
-            c, s = math.cos(th), math.sin(th)
-            rows["truth_robots"].append((t, r, x, y, th))
-            for j, (lx, ly) in enumerate(landmarks):
-                d = math.hypot(lx - x, ly - y)
-                if d < 3.5:
-                    var = (0.05 + 0.03 * d) ** 2
-                    z = c * (lx - x) + s * (ly - y), -s * (lx - x) + c * (ly - y)
-                    rows["landmark_obs"].append(
-                        (t, r, j, *(np.array(z) + rng.normal(0, math.sqrt(var), 2)), var, var, 0)
-                    )
-            d = math.hypot(ball[0] - x, ball[1] - y)
-            if d < 4.0:
-                var = (0.05 + 0.05 * d) ** 2
-                z = c * (ball[0] - x) + s * (ball[1] - y), -s * (ball[0] - x) + c * (ball[1] - y)
-                noisy = np.array(z) + rng.normal(0, math.sqrt(var), 2)
-                rows["target_obs"].append((t, r, *noisy, 0.11 + rng.normal(0, 0.05), var, var, 0.0025))
-    headers = {
-        "odometry": "t,robot,dx,dy,dtheta",
-        "landmark_obs": "t,robot,landmark,x,y,var_x,var_y,cov_xy",
-        "target_obs": "t,robot,x,y,z,var_x,var_y,var_z",
-        "truth_robots": "t,robot,x,y,theta",
-        "truth_target": "t,x,y,z",
-        "landmarks": "id,x,y",
-    }
-    rows["landmarks"] = [(j, *landmarks[j]) for j in range(len(landmarks))]
-    for name, header in headers.items():
-        with open(out / f"{name}.csv", "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(header.split(","))
-            writer.writerows(rows[name])
-    meta = {
-        "robots": robots,
-        "field": [-5.0, 5.0, -4.0, 4.0],
-        "odometry_noise": {str(r): alphas for r in robots},
-        "initial_poses": initial,
-        "initial_pose_std": [0.1, 0.1, 0.05],
-        "initial_target": [0.0, 0.0, 0.11],
-        "initial_target_std": [0.5, 0.5, 0.1],
-        "target_accel_std": 0.3,  # the ball's velocity random walk: 0.006 m/s per 0.05 s is 0.12 m/s^2
-        "target_vertical_accel_std": 0.1,  # it stays on the ground
-    }
-    (out / "meta.json").write_text(json.dumps(meta))
-    return out
-
-
 def _object_error(ds, method, seed, **options):
     return summarize(ds, run_method(ds, method, seed, filter_options=options))["target_error_median_m"]
 
 
 @pytest.mark.parametrize("data_seed", [5, 6])
-def test_a_slow_ball_on_independent_data_is_tracked_within_twice_the_joint_ekf_error(tmp_path, data_seed):
-    ds = read_dataset(write_team_data(tmp_path / "team", data_seed))
+def test_a_slowly_accelerating_ball_is_tracked_within_twice_the_joint_ekf_error(tmp_path, data_seed):
+    spec = TeamSpec(robots=3, duration=20.0, seed=data_seed, accel_std=0.3, kick_rate=0.0)
+    ds = read_dataset(write_team_dataset(spec, tmp_path / "team"))
     ekf = _object_error(ds, "ekf", 0)
     regularised = np.median([_object_error(ds, "pfuclt", seed) for seed in (0, 1, 2)])
     plain = np.median([_object_error(ds, "pfuclt", seed, object_shrinkage=1.0) for seed in (0, 1, 2)])
-    # Measured on data seeds 5-9 (filter seeds 0-2): regularised 1.1-2.0x the EKF, plain 1.1-8x.
+    # Measured on data seeds 5-9 (filter seeds 0-2): regularised 1.0-1.6x the EKF, plain 1.9-3.4x.
     assert regularised <= 2.0 * ekf, (regularised, ekf)
     assert regularised < plain, (regularised, plain)
