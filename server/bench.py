@@ -107,6 +107,8 @@ def service_process(max_teams: int, extra: tuple[str, ...] = (), ready_instances
         "--max-teams",
         str(max_teams),
     ]
+    if "--workers" not in extra:  # the figures are of one process unless the caller says otherwise
+        command += ["--workers", "1"]
     child = subprocess.Popen(
         [*command, *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=dict(os.environ)
     )

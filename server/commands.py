@@ -69,10 +69,11 @@ def register(subparsers) -> None:
     planner.add_argument(
         "--workers",
         type=int,
-        default=1,
+        default=None,
         metavar="N",
-        help="planning processes (default 1; e.g. $(nproc) to use every core): N > 1 runs N workers that share the "
-        "teams by the sharding rule, behind a router session of this process on the --listen endpoints",
+        help="planning processes: N > 1 runs N workers that share the teams by the sharding rule, behind a router "
+        "session of this process on the --listen endpoints (default: the cores this process may use; 1 with "
+        "--config or --record, or on one core)",
     )
     record_command.add_record_options(
         planner,
@@ -308,6 +309,7 @@ def run_planner(args: argparse.Namespace) -> int:
     from server.workers import worker_record_path
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    args.workers = default_workers(args)
     if args.record is not None and args.workers > 1:  # one file per worker
         for k in range(args.workers):
             record_command.check_record_option(worker_record_path(args.record, k), args.overwrite_record)
@@ -355,14 +357,35 @@ def run_planner(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_workers(args: argparse.Namespace) -> int:
+    """``--workers`` as given, else the cores this process may use, but 1 with ``--config``
+    (workers need the built-in config) or ``--record`` (one file, as without workers)."""
+    from occtrack.errors import InputError
+
+    if args.workers is not None:
+        if args.workers < 1:
+            raise InputError(f"--workers: must be >= 1, got {args.workers}")
+        return args.workers
+    if args.config is not None or args.record is not None:
+        return 1
+    return usable_cores()
+
+
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity mask where the system has one)."""
+    import os
+
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
 def _run_workers(args: argparse.Namespace, settings, zenoh_settings) -> int:
     import sys
 
     from occtrack.errors import InputError
     from server.workers import serve_workers
 
-    if args.workers < 1:
-        raise InputError(f"--workers: must be >= 1, got {args.workers}")
     if args.config is not None:
         raise InputError("--workers: more than 1 needs the built-in config (not --config)")
 

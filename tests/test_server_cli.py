@@ -30,7 +30,7 @@ def start_service(*extra):
     endpoint = loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     process = subprocess.Popen(
-        [sys.executable, "-m", "occtrack", "serve", "planner", "--listen", endpoint, *extra],
+        [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--listen", endpoint, *extra],
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
@@ -248,7 +248,7 @@ def test_planner_in_client_mode_serves_through_a_router():
     try:
         assert "occtrack router: listening on " + router_endpoint in (read_line(router, 30.0) or "")
         planner = subprocess.Popen(
-            [sys.executable, "-m", "occtrack", "serve", "planner", "--mode", "client", "--connect", router_endpoint],
+            [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--mode", "client", "--connect", router_endpoint],
             cwd=ROOT,
             env=env,
             stdout=subprocess.PIPE,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import zenoh
 
+from server.commands import default_workers, usable_cores
 from server.config import client_settings, open_session
 from server.keys import TeamLeaf, team_key
 from server.schema import PlanRequest
@@ -96,20 +97,43 @@ def _alive(pid):
     return state != "Z"
 
 
+def test_the_default_is_one_worker_per_core_except_where_one_process_is_needed():
+    """``--workers`` omitted: the usable cores; 1 with ``--config`` (workers need the built-in
+    config) or ``--record`` (one file, as documented for the recording); an explicit N wins."""
+    import argparse
+
+    import pytest
+
+    from occtrack.errors import InputError
+
+    def given(**options):
+        return default_workers(argparse.Namespace(**{"workers": None, "config": None, "record": None, **options}))
+
+    assert usable_cores() == len(os.sched_getaffinity(0))
+    assert given() == usable_cores()
+    assert given(config=Path("c.json5")) == 1 and given(record=Path("r.mcap")) == 1
+    assert given(workers=3, record=Path("r.mcap")) == 3
+    with pytest.raises(InputError, match="--workers: must be >= 1, got 0"):
+        given(workers=0)
+
+
 def test_workers_stop_when_their_supervisor_is_killed(tmp_path):
     """SIGKILL leaves the supervising process no time to stop its workers: they notice that
     their parent is gone and stop themselves (no orphan keeps planning or holding its port)."""
     endpoint = loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "2", "--listen", endpoint]
+    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--listen", endpoint]
+    count = usable_cores()  # the default: one worker per core ...
+    if count < 2:  # ... which is one process on one core: ask for two
+        command, count = command + ["--workers", "2"], 2
     log, workers = tmp_path / "service.log", []
     with open(log, "w") as err:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         line = read_line(process, 90.0) or ""
-        assert "2 workers" in line, (line, log.read_text())
+        assert f"{count} workers" in line, (line, log.read_text())
         workers = [int(pid) for pid in Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()]
-        assert len(workers) == 2 and all(_alive(pid) for pid in workers)
+        assert len(workers) == count and all(_alive(pid) for pid in workers)
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=20.0)
         assert wait_for(lambda: not any(_alive(pid) for pid in workers), 60.0, poll_s=0.1), log.read_text()
