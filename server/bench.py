@@ -157,9 +157,11 @@ def throughput(
     deadline_ms: float | None = None,
     in_process: bool = True,
     endpoint: str | None = None,
+    names: list[str] | None = None,
 ) -> dict:
-    """Plan replies per second with ``teams`` clients (one team each) querying back to back;
-    with ``deadline_ms``, every request carries it and :func:`lateness` says how it was kept."""
+    """Plan replies per second with ``teams`` clients (one team each, named ``names`` or
+    ``team<k>``) querying back to back; with ``deadline_ms``, every request carries it and
+    :func:`lateness` says how it was kept."""
     from server.client import PlannerClient, ServiceError
     from server.planner_service import ServiceSettings
     from server.testing import running_service
@@ -173,7 +175,7 @@ def throughput(
 
     def worker(k: int, endpoint: str, stop_at: list[float]) -> None:
         try:
-            with PlannerClient(f"team{k}", endpoint) as client:
+            with PlannerClient(names[k] if names else f"team{k}", endpoint) as client:
                 client.plan(dataclasses.replace(requests[0], deadline_ms=None), timeout=30.0)  # builds the planner
                 start.wait()
                 i = 0

@@ -47,6 +47,12 @@ def register(subparsers) -> None:
         help="with --workers: run each row also with `serve planner --record` into a temporary file (what "
         "recording costs the service)",
     )
+    b.add_argument(
+        "--sharding-cost",
+        action="store_true",
+        help="instead: what the sharding's wildcard declarations cost (one instance; two with every team owned by "
+        "the first; two sharing the teams), behind a router, each instance in a child process",
+    )
     b.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run (default 3)")
     b.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures as JSON")
     b.add_argument(
@@ -85,6 +91,13 @@ def run_bench_service(args: argparse.Namespace) -> int:
 
     if args.deadline_ms is not None and not args.deadline_ms > 0:
         raise InputError(f"--deadline-ms: must be > 0 ms, got {args.deadline_ms:g}")
+    if args.sharding_cost:
+        from server.bench_sharding import bench_sharding_cost
+
+        if args.workers is not None or args.with_record or len(args.teams) != 1:
+            raise InputError("--sharding-cost: takes one --teams count, not --workers or --with-record")
+        bench_sharding_cost(args.method, args.teams[0], args.seconds, args.json)
+        return 0
     if args.workers is not None:
         from server.bench import bench_workers
 

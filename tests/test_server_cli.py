@@ -163,6 +163,26 @@ def test_bench_service_is_registered_and_runs(tmp_path, capsys):
     assert figures["round_trip"]["round_trip"]["median_ms"] > 0
 
 
+def test_bench_sharding_cost_runs_its_three_set_ups(tmp_path, capsys):
+    """Each set-up is served without failures; in ``two_owner_a`` every team is the first
+    instance's by the sharding rule, so the second only drops (its cost per query reported)."""
+    import json
+
+    from occtrack.cli import main
+
+    out = tmp_path / "sharding.json"
+    argv = ["bench", "service", "--sharding-cost", "--teams", "3", "--seconds", "0.5", "--json", str(out)]
+    assert main(argv) == 0
+    rows = {row["setup"]: row for row in json.loads(out.read_text())}
+    assert list(rows) == ["one", "two_owner_a", "two_shared"]
+    assert all(row["plans_per_s"] > 0 and not row["failures"] for row in rows.values())
+    assert rows["one"]["teams_owned_by_a"] == rows["two_owner_a"]["teams_owned_by_a"] == 3
+    assert rows["two_owner_a"]["non_owner_cpu_us_per_dropped_query"] >= 0
+    assert "B drops every query at" in capsys.readouterr().out
+    assert main([*argv, "--workers", "2"]) == 2
+    assert "--sharding-cost: takes one --teams count, not --workers or --with-record" in capsys.readouterr().err
+
+
 def test_simulate_via_a_separately_started_service_matches_in_process(tmp_path):
     """``occtrack simulate --via-zenoh`` against ``occtrack serve planner`` in another process."""
     from occtrack.cli import main
@@ -248,7 +268,19 @@ def test_planner_in_client_mode_serves_through_a_router():
     try:
         assert "occtrack router: listening on " + router_endpoint in (read_line(router, 30.0) or "")
         planner = subprocess.Popen(
-            [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--mode", "client", "--connect", router_endpoint],
+            [
+                sys.executable,
+                "-m",
+                "occtrack",
+                "serve",
+                "planner",
+                "--workers",
+                "1",
+                "--mode",
+                "client",
+                "--connect",
+                router_endpoint,
+            ],
             cwd=ROOT,
             env=env,
             stdout=subprocess.PIPE,

@@ -38,7 +38,19 @@ def read_line(process, timeout):
 @contextlib.contextmanager
 def instance(hub, log_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--mode", "client", "--connect", hub]
+    command = [
+        sys.executable,
+        "-m",
+        "occtrack",
+        "serve",
+        "planner",
+        "--workers",
+        "1",
+        "--mode",
+        "client",
+        "--connect",
+        hub,
+    ]
     with open(log_path, "w") as log:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
     try:

@@ -36,7 +36,19 @@ def read_line(process, timeout):
 @contextlib.contextmanager
 def service(endpoint, state, log):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--listen", endpoint, "--state", str(state)]
+    command = [
+        sys.executable,
+        "-m",
+        "occtrack",
+        "serve",
+        "planner",
+        "--workers",
+        "1",
+        "--listen",
+        endpoint,
+        "--state",
+        str(state),
+    ]
     with open(log, "a") as err:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
