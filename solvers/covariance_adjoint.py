@@ -26,6 +26,7 @@ for ``h = 2``.
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -175,3 +176,60 @@ def covariance_backward(
             grown[r:, r:] = S
             S = grown
     return adjoints
+
+
+_compiled = None  # solvers.covariance_numba, or False once numba was found missing or disabled
+
+
+def numba_module():
+    """:mod:`solvers.covariance_numba`, or None without numba or with ``OCCTRACK_NO_NUMBA`` set."""
+    global _compiled
+    if _compiled is None:
+        _compiled = False
+        if not os.environ.get("OCCTRACK_NO_NUMBA"):
+            try:
+                from solvers import covariance_numba
+            except ImportError:
+                pass
+            else:
+                _compiled = covariance_numba
+    return _compiled or None
+
+
+class Recursion:
+    """Traces ``tr(T F_k T^T)`` and the weights' adjoints for one belief and one pattern: the
+    compiled :mod:`solvers.covariance_numba` where numba is there (and ``OCCTRACK_NO_NUMBA``
+    is unset), else :func:`covariance_forward` and :func:`covariance_backward` (the same values
+    to rounding, ``tests/test_covariance_numba.py``)."""
+
+    def __init__(self, model: TeamModel, cov: np.ndarray, pattern: InformationPattern, target_rows, alpha: float):
+        self.model, self.pattern, self.alpha = model, pattern, float(alpha)
+        self.cov = np.ascontiguousarray(cov, dtype=np.float64)
+        self.target_rows = np.ascontiguousarray(target_rows, dtype=np.int64)
+        self._numba = numba_module()
+        if self._numba is not None:
+            block, D = _target_transition(model)
+            self._arguments = (
+                self.cov,
+                np.ascontiguousarray(model.process_noise, dtype=np.float64),
+                block.start,
+                np.ascontiguousarray(D, dtype=np.float64),
+                np.ascontiguousarray(pattern.beta, dtype=np.int64),
+                np.ascontiguousarray(pattern.kappa, dtype=np.int64),
+            )
+
+    def __call__(self, weights: np.ndarray, gradient: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(traces (h,), seeds (h, count) or None)`` for ``weights`` ``(h, count)``."""
+        if self._numba is not None:
+            weights = np.ascontiguousarray(weights, dtype=np.float64)
+            traces, seeds = self._numba.covariance_cost_and_seeds(
+                *self._arguments, weights, self.target_rows, self.alpha, gradient
+            )
+            return traces, (seeds if gradient else None)
+        h = len(weights)
+        informations = [self.pattern.information(weights[k]) for k in range(h)]
+        forward = covariance_forward(self.model, self.cov, informations, self.target_rows)
+        if not gradient:
+            return forward.traces, None
+        seeds = covariance_backward(self.model, forward, [self.pattern] * h, self.alpha, self.target_rows)
+        return forward.traces, np.stack(seeds)

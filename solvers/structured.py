@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.covariance_adjoint import InformationPattern, covariance_backward, covariance_forward
+from solvers.covariance_adjoint import InformationPattern, Recursion, numba_module
 from solvers.problem import ProblemSpec
 from solvers.pruning import ActiveSet, measurement_rows
 from solvers.sensing_kernels import (
@@ -67,6 +67,7 @@ class StructuredProblem:
         cameras, bodies = measurement_rows(model)
         kept = active.measurements
         self.pattern = InformationPattern.of(model, kept)
+        self._recursion = Recursion(model, self.cov0, self.pattern, self.target_rows, spec.weights.alpha)
         # Position table per step: quadrotors 0..n-1, target n, global camera n+1, padding n+2.
         self.table_rows = n + 3
         self.table = np.zeros((h, self.table_rows, 3))
@@ -170,18 +171,14 @@ class StructuredProblem:
             values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
             weights[:, group.rows] = values.reshape(h, len(group.rows))
             partials.append((group, d_camera, d_body, d_occluders))
-        informations = [self.pattern.information(weights[k]) for k in range(h)]
-        forward = covariance_forward(model, self.cov0, informations, self.target_rows)
-        collision, collision_grad = _collision(table[:, :n], self._pairs, self._incidence, cfg.collision_distance_sq)
+        traces, seeds = self._recursion(weights, gradient)
+        collision, collision_grad, altitude, altitude_grad = self._penalties(table[:, :n])
         effort = float(np.sum(u * u))
-        total = float(cfg.alpha * forward.traces.sum() + cfg.beta * collision + cfg.gamma * effort)
+        total = float(cfg.alpha * traces.sum() + cfg.beta * collision + cfg.gamma * effort)
         if cfg.altitude:
-            altitude, altitude_grad = _altitude(table[:, :n, 2], model.min_altitude, model.max_altitude)
             total += cfg.altitude * altitude
         if not gradient:
             return total, None
-        seeds = covariance_backward(model, forward, [self.pattern] * h, cfg.alpha, self.target_rows)
-        seeds = np.stack(seeds)  # (h, active)
         for (group, d_camera, d_body, d_occluders), (v_camera, v_body, v_occluders) in zip(
             partials, self._value_views, strict=True
         ):
@@ -204,6 +201,18 @@ class StructuredProblem:
             grad[k] = model.control_matrix.T @ carry + 2.0 * cfg.gamma * u[k]
             carry = model.transition.T @ carry
         return total, grad.ravel()
+
+    def _penalties(self, quads: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        """Collision and altitude terms of Eq. 6 and their gradients at ``quads`` ``(h, n, 3)``."""
+        model, cfg = self.spec.model, self.spec.weights
+        compiled = numba_module()
+        if compiled is not None:
+            return compiled.collision_and_altitude(
+                np.ascontiguousarray(quads), cfg.collision_distance_sq, model.min_altitude, model.max_altitude
+            )
+        collision, collision_grad = _collision(quads, self._pairs, self._incidence, cfg.collision_distance_sq)
+        altitude, altitude_grad = _altitude(quads[..., 2], model.min_altitude, model.max_altitude)
+        return collision, collision_grad, altitude, altitude_grad
 
 
 def _collision(quads: np.ndarray, pairs, incidence: np.ndarray, d_max: float) -> tuple[float, np.ndarray]:
