@@ -196,6 +196,15 @@ def numba_module():
     return _compiled or None
 
 
+def structured_numba():
+    """:mod:`solvers.structured_numba` under the same condition as :func:`numba_module`."""
+    if numba_module() is None:
+        return None
+    from solvers import structured_numba as module
+
+    return module
+
+
 class Recursion:
     """Traces ``tr(T F_k T^T)`` and the weights' adjoints for one belief and one pattern: the
     compiled :mod:`solvers.covariance_numba` where numba is there (and ``OCCTRACK_NO_NUMBA``

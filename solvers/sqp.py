@@ -35,6 +35,13 @@ from solvers.base import PlanStatus
 #: ``auto`` uses DAQP from this many variables on (10 quadrotors at horizon 2) and OSQP below,
 #: so the plans of the shipped 3-quadrotor scenarios stay those of the earlier releases.
 DAQP_MIN_VARIABLES = 60
+#: ``auto`` uses the projected Newton method up to this many variables (20 quadrotors at horizon
+#: 3): measured on recorded SQP subproblems, 2.7 times faster than warm-started DAQP at 60
+#: variables and as fast at 150, where its dense solves on the free variables catch up.
+NEWTON_MAX_VARIABLES = 120
+#: Iterations of the projected Newton method before a QP goes to DAQP (median 5-7 on recorded
+#: SQP subproblems; one in a thousand needs DAQP).
+NEWTON_MAX_ITERATIONS = 30
 
 
 class QPSolver(enum.StrEnum):
@@ -45,7 +52,11 @@ class QPSolver(enum.StrEnum):
     DAQP = "daqp"
     #: OSQP (ADMM) followed by an exact polish on its active set.
     OSQP = "osqp"
-    #: DAQP from :data:`DAQP_MIN_VARIABLES` variables on, OSQP below.
+    #: Bertsekas's projected Newton method compiled with numba (:mod:`solvers.box_qp_numba`),
+    #: exact at its KKT point; DAQP where it does not reach one within its iterations.
+    NEWTON = "newton"
+    #: OSQP below :data:`DAQP_MIN_VARIABLES` variables, projected Newton up to
+    #: :data:`NEWTON_MAX_VARIABLES`, DAQP above.
     AUTO = "auto"
 
 
@@ -213,11 +224,54 @@ class DaqpBoxQP:
         return self._fallback.solve(B, g, lower, upper)
 
 
+def _compiled_qp():
+    """:mod:`solvers.box_qp_numba`, or None without numba or with ``OCCTRACK_NO_NUMBA`` set."""
+    from solvers.covariance_adjoint import numba_module
+
+    if numba_module() is None:
+        return None
+    from solvers import box_qp_numba
+
+    return box_qp_numba
+
+
+class NewtonBoxQP:
+    """:func:`solvers.box_qp_numba.solve_box_qp` (same interface as :class:`BoxQP`), from
+    ``d = 0``; a QP it does not solve to a KKT point within :data:`NEWTON_MAX_ITERATIONS`
+    (``kkt_residual <= 1e-10 (1 + |g|_inf)``) goes to :class:`DaqpBoxQP`."""
+
+    def __init__(self, size: int, tolerance: float, max_iter: int = 400) -> None:
+        from solvers import box_qp_numba
+
+        self.size, self._kernel = size, box_qp_numba.solve_box_qp
+        self._zero = np.zeros(size)
+        self._fallback = DaqpBoxQP(size, tolerance, max_iter)
+        self.fallbacks = 0  # QPs sent to DAQP
+
+    def solve(self, B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, int, bool]:
+        tolerance = 1e-10 * (1.0 + float(np.max(np.abs(g), initial=0.0)))
+        d, iterations, converged = self._kernel(
+            np.ascontiguousarray(B), g, lower, upper, self._zero, tolerance, NEWTON_MAX_ITERATIONS
+        )
+        if converged and np.all(np.isfinite(d)):
+            return d, int(iterations), True
+        self.fallbacks += 1
+        d, more, ok = self._fallback.solve(B, g, lower, upper)
+        return d, int(iterations) + more, ok
+
+
 def box_qp(size: int, settings: SQPSettings):
     """The QP solver of ``settings`` for ``size`` variables."""
     kind = QPSolver(settings.qp_solver)
     if kind is QPSolver.AUTO:
-        kind = QPSolver.DAQP if size >= DAQP_MIN_VARIABLES else QPSolver.OSQP
+        if size < DAQP_MIN_VARIABLES:
+            kind = QPSolver.OSQP
+        else:
+            kind = QPSolver.NEWTON if size <= NEWTON_MAX_VARIABLES else QPSolver.DAQP
+    if kind is QPSolver.NEWTON and _compiled_qp() is None:
+        kind = QPSolver.DAQP  # numba missing or disabled
+    if kind is QPSolver.NEWTON:
+        return NewtonBoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
     if kind is QPSolver.DAQP:
         return DaqpBoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
     return BoxQP(size, settings.qp_tolerance, settings.qp_max_iterations)
@@ -228,7 +282,12 @@ def _projected_gradient(w: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: 
 
 
 def damped_bfgs(B: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Powell-damped BFGS update; stays symmetric positive definite."""
+    """Powell-damped BFGS update; stays symmetric positive definite (compiled from 60
+    variables on, where the four dense temporaries here cost more than the arithmetic)."""
+    if len(s) >= DAQP_MIN_VARIABLES:
+        compiled = _compiled_qp()
+        if compiled is not None:
+            return compiled.damped_bfgs(np.ascontiguousarray(B), s, y)
     Bs = B @ s
     sBs = float(s @ Bs)
     if sBs <= 1e-300:

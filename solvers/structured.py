@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.covariance_adjoint import InformationPattern, Recursion, numba_module
+from solvers.covariance_adjoint import InformationPattern, Recursion, numba_module, structured_numba
 from solvers.problem import ProblemSpec
 from solvers.pruning import ActiveSet, measurement_rows
 from solvers.sensing_kernels import (
@@ -153,19 +153,26 @@ class StructuredProblem:
         model, cfg, n, h = self.spec.model, self.spec.weights, self.n, self.h
         w = np.asarray(w, float).ravel()
         u = w.reshape(h, 3 * n)
-        means = self.means(w)
         table = self.table
-        table[:, :n] = means[:, : 3 * n].reshape(h, n, 3)
-        table[:, n, :2] = means[:, 3 * n : 3 * n + 2]
+        glue = structured_numba()
+        if glue is not None:
+            glue.load_table(self.mean0, model.transition, model.control_matrix, u, table, n)
+        else:
+            means = self.means(w)
+            table[:, :n] = means[:, : 3 * n].reshape(h, n, 3)
+            table[:, n, :2] = means[:, 3 * n : 3 * n + 2]
         flat = table.reshape(-1, 3)
         weights = np.zeros((h, len(self.active.measurements)))
         partials = []
         for group in self.groups:
             count = len(group.cameras)
             camera, body, occluders, margin = group.inputs
-            np.take(flat, group.cameras, axis=0, out=camera)
-            np.take(flat, group.bodies, axis=0, out=body)
-            np.take(flat, group.occluders, axis=0, out=occluders)
+            if glue is not None:
+                glue.gather(flat, group.cameras, group.bodies, group.occluders, camera, body, occluders)
+            else:
+                np.take(flat, group.cameras, axis=0, out=camera)
+                np.take(flat, group.bodies, axis=0, out=body)
+                np.take(flat, group.occluders, axis=0, out=occluders)
             margin[:] = group.margins  # kernels are shared: load everything before each call
             group.kernel.slope[0] = self.slope
             values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
@@ -173,12 +180,23 @@ class StructuredProblem:
             partials.append((group, d_camera, d_body, d_occluders))
         traces, seeds = self._recursion(weights, gradient)
         collision, collision_grad, altitude, altitude_grad = self._penalties(table[:, :n])
-        effort = float(np.sum(u * u))
+        effort = float(w @ w)
         total = float(cfg.alpha * traces.sum() + cfg.beta * collision + cfg.gamma * effort)
         if cfg.altitude:
             total += cfg.altitude * altitude
         if not gradient:
             return total, None
+        if glue is not None:
+            adjoint = np.zeros((h * self.table_rows, 3))
+            for group, d_camera, d_body, d_occluders in partials:
+                seed = np.ascontiguousarray(seeds[:, group.rows]).ravel()
+                glue.scatter(adjoint, seed, group.cameras, group.bodies, group.occluders, d_camera, d_body, d_occluders)
+            penalty = cfg.beta * collision_grad
+            if cfg.altitude:
+                penalty[:, :, 2] += cfg.altitude * altitude_grad
+            adjoint = adjoint.reshape(h, self.table_rows, 3)
+            grad = glue.control_gradient(adjoint, n, penalty, model.transition, model.control_matrix, u, cfg.gamma)
+            return total, grad
         for (group, d_camera, d_body, d_occluders), (v_camera, v_body, v_occluders) in zip(
             partials, self._value_views, strict=True
         ):

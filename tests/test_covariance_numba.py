@@ -88,3 +88,39 @@ def test_compiled_penalties_equal_the_numpy_forms():
         reference, reference_grad = _altitude(quads[..., 2], floor, ceiling)
         assert altitude == pytest.approx(reference, rel=1e-12) and reference > 0
         np.testing.assert_allclose(altitude_grad, reference_grad, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize(("n", "layout", "seed"), [(3, "ring", 0), (10, "ring", 1), (12, "grid", 2)])
+def test_structured_cost_and_gradient_equal_with_and_without_numba(n, layout, seed, monkeypatch):
+    """The whole evaluation (means, gathers, kernels, recursion, scatter, chain to the controls)
+    compiled and in numpy, on a pruned active set and random controls in the box."""
+    import solvers.covariance_adjoint as covariance_adjoint
+    from solvers.pruning import PruningSettings, active_set
+    from solvers.structured import StructuredProblem
+
+    scenario = scenario_from_mapping({"quadrotors": {"count": n, "layout": layout}, "planner": {"horizon": 2}})
+    spec = spec_from_scenario(scenario)
+    rng = np.random.default_rng(seed)
+    model = spec.model
+    mean = np.zeros(model.layout.dim)
+    mean[: 3 * n] = np.asarray(scenario.quadrotors.start_positions()).ravel() + rng.normal(0, 0.2, 3 * n)
+    mean[3 * n : 3 * n + 2] = rng.normal(0, 0.4, 2)
+    mean[3 * n + 2 :] = rng.normal(0, 0.4, 2)
+    cov = initial_covariance(model, scenario)
+    slope = scenario.planner.availability_slope
+    active = active_set(model, mean, cov, 2, slope, 0.1, PruningSettings(), spec.occlusions)
+    controls = [rng.uniform(-1, 1, 3 * n * 2) * model.max_speed for _ in range(4)]
+
+    def evaluate():
+        problem = StructuredProblem(spec, mean, cov, slope, 0.1, active)
+        return [problem.cost_and_gradient(w) for w in controls] + [(problem.cost(controls[0]), None)]
+
+    assert covariance_adjoint.numba_module() is not None
+    compiled = evaluate()
+    monkeypatch.setattr(covariance_adjoint, "_compiled", False)
+    assert covariance_adjoint.numba_module() is None and covariance_adjoint.structured_numba() is None
+    reference = evaluate()
+    for (cost, grad), (cost_ref, grad_ref) in zip(compiled, reference, strict=True):
+        assert cost == pytest.approx(cost_ref, rel=1e-11)
+        if grad_ref is not None:
+            np.testing.assert_allclose(grad, grad_ref, rtol=1e-9, atol=1e-11 * np.abs(grad_ref).max())
