@@ -19,6 +19,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from occtrack.backend import ops_for
 from occtrack.belief import information_update, measurement_weights, predict, target_cov_trace
 from occtrack.models import TeamModel
@@ -33,10 +35,22 @@ class CostWeights:
     gamma: float = field(default=1.0, metadata={"unit": "s^2/m^2", "doc": "weight of |u|^2"})
     collision_distance_sq: float = field(default=0.5, metadata={"unit": "m^2", "doc": "d_max"})
     altitude: float = field(default=0.0, metadata={"unit": "1/m^2", "doc": "weight of altitude_penalty"})
+    guard: float = field(default=0.0, metadata={"doc": "weight of guard_miss (cost units; 0: off)"})
+    guard_time: float = field(default=0.0, metadata={"unit": "s", "doc": "guard_miss's margin time"})
 
     @classmethod
     def from_settings(cls, planner) -> CostWeights:
-        return cls(planner.alpha, planner.beta, planner.gamma, planner.collision_distance_sq, planner.altitude_weight)
+        guard_time = getattr(planner, "guard_time", 0.0)
+        guard = planner.alpha * getattr(planner, "guard_weight", 0.0) if guard_time > 0 else 0.0
+        return cls(
+            planner.alpha,
+            planner.beta,
+            planner.gamma,
+            planner.collision_distance_sq,
+            planner.altitude_weight,
+            guard,
+            guard_time if guard > 0 else 0.0,
+        )
 
 
 @dataclass(frozen=True)
@@ -48,6 +62,7 @@ class CostTerms:
     collision: Any = field(metadata={"unit": "m^2", "doc": "sum over k = 1..h of c_col(x_k)"})
     effort: Any = field(metadata={"unit": "m^2/s^2", "doc": "sum over k = 0..h-1 of |u_k|^2"})
     altitude: Any = field(default=0.0, metadata={"unit": "m^2", "doc": "sum over k = 1..h of altitude_penalty"})
+    guard: Any = field(default=0.0, metadata={"doc": "sum over k = 1..h of guard_miss"})
 
 
 #: ``sensing(mean) -> (information weights, c_col)`` at a planned mean: the weight
@@ -81,6 +96,32 @@ def altitude_penalty(model: TeamModel, mean: Any) -> Any:
     return total
 
 
+#: The guard's margin never exceeds this share of the widest view's half-width at its far plane.
+GUARD_MAX_SHARE = 1.0
+
+
+def guard_margin_of(model: TeamModel, mean: Any, guard_time: float) -> Any:
+    """The guard's margin (m): the distance the target covers in ``guard_time`` at the speed of
+    ``mean``, at most :data:`GUARD_MAX_SHARE` of the widest view's half-width (numbers or SX)."""
+    velocity = mean[model.layout.target][2:4]
+    ops = ops_for(velocity)
+    speed = ops.sqrt(ops.mm(velocity.T, velocity) + 1e-12) if ops.symbolic else float(np.linalg.norm(velocity))
+    cap = GUARD_MAX_SHARE * max(view.far * min(view.tan_half_x, view.tan_half_y) for view in model.quad_views)
+    return ops.minimum(guard_time * speed, cap)
+
+
+def guard_miss(model: TeamModel, target_deltas: Sequence[Any]) -> Any:
+    """``prod_i (1 - delta_i)`` over the quadrotor cameras' availabilities of the target, each
+    with the guard's margin (Eq. 7 with ``guard_margin_of``): the probability, in the soft
+    model, that no camera holds the target that far inside its view. An extension of the
+    paper: Eq. 6 values accuracy along the predicted path only, so the team flies low; a turn
+    the filter has not seen yet then leaves every view within a few steps (docs/planner.md)."""
+    miss = 1.0
+    for delta in target_deltas:
+        miss = miss * (1.0 - delta)
+    return miss
+
+
 def availability_sensing(
     model: TeamModel, weights: CostWeights, availability: Callable[[Any], Sequence[Any]]
 ) -> Sensing:
@@ -97,7 +138,13 @@ def availability_sensing(
 
 
 def belief_space_cost(
-    model: TeamModel, weights: CostWeights, mean: Any, cov: Any, controls: Sequence[Any], sensing: Sensing
+    model: TeamModel,
+    weights: CostWeights,
+    mean: Any,
+    cov: Any,
+    controls: Sequence[Any],
+    sensing: Sensing,
+    guard: Callable[[Any], Any] | None = None,
 ) -> CostTerms:
     """Eq. 6 for the stacked controls ``controls[k]`` (3 n each, m/s) from the belief ``(mean, cov)``.
 
@@ -105,7 +152,7 @@ def belief_space_cost(
     observation, which leaves the mean in place, so the sequential updates of Eqs. 5b-5c are
     one information-form update (:func:`occtrack.belief.information_update`).
     """
-    traces, collision, effort, altitude = [], 0.0, 0.0, 0.0
+    traces, collision, effort, altitude, missed = [], 0.0, 0.0, 0.0, 0.0
     for u in controls:
         mean, cov = predict(model, mean, cov, u)
         information_weights, step_collision = sensing(mean)
@@ -115,7 +162,11 @@ def belief_space_cost(
         effort = effort + ops_for(u).mm(u.T, u)
         if weights.altitude:
             altitude = altitude + altitude_penalty(model, mean)
+        if weights.guard and guard is not None:
+            missed = missed + guard(mean)
     total = weights.alpha * sum(traces) + weights.beta * collision + weights.gamma * effort
     if weights.altitude:  # a separate sum, so that the other terms' rounding is as without it
         total = total + weights.altitude * altitude
-    return CostTerms(total, traces, collision, effort, altitude)
+    if weights.guard and guard is not None:
+        total = total + weights.guard * missed
+    return CostTerms(total, traces, collision, effort, altitude, missed)

@@ -333,6 +333,21 @@ class PlannerSettings:
         "estimated speed; 0: the paper's availability",
         min=0.0,
     )
+    guard_time: float = setting(
+        0.5,
+        unit="s",
+        doc="a camera guards the target when the target is as far inside its view as it moves in this time at "
+        "its estimated speed; the cost adds guard_weight times the probability that no camera guards it, so "
+        "that one view stays wide enough for a sudden turn (docs/planner.md); 0: off, the paper's Eq. 6",
+        min=0.0,
+    )
+    guard_weight: float = setting(
+        0.0045,
+        unit="m^2",
+        doc="what a step without a guarding camera costs, as a target covariance trace (times alpha): the default "
+        "is a tenth of the trace at which the target counts as lost, 2 * 0.15^2 m^2",
+        min=0.0,
+    )
     continuation: tuple[float, ...] = setting(
         (),
         unit="1/m",

@@ -23,14 +23,22 @@ def occluder_indices(model: TeamModel, measurement: Measurement) -> list[int]:
     return [k for k in range(model.layout.n_quads) if k not in excluded]
 
 
-def signed_distances(model: TeamModel, x: Any, occlusions: bool = True) -> list[Any]:
-    """Signed distance (m) of every measurement's body to its camera's view, at joint state ``x``.
+def guard_measurements(model: TeamModel) -> list[Measurement]:
+    """The quadrotor cameras' measurements of the target (what :func:`occtrack.objective.guard_miss` counts)."""
+    return [m for m in model.measurements if m.body == TARGET and m.camera != GLOBAL_CAMERA]
+
+
+def signed_distances(
+    model: TeamModel, x: Any, occlusions: bool = True, measurements: list[Measurement] | None = None
+) -> list[Any]:
+    """Signed distance (m) of every measurement's body to its camera's view, at joint state ``x``
+    (of ``measurements`` only, if given).
 
     ``occlusions=False`` ignores the shadows, of quadrotors and of static occluders: the field of
     view is the frustum alone (the "3D opt. no occ." variant of paper Fig. 7).
     """
     distances = []
-    for measurement in model.measurements:
+    for measurement in model.measurements if measurements is None else measurements:
         camera = model.camera_position(x, measurement.camera)
         body = model.body_position(x, measurement.body)
         occluders = [model.body_position(x, k) for k in occluder_indices(model, measurement)] if occlusions else []
@@ -93,6 +101,13 @@ def in_frustum(model: TeamModel, x_true: np.ndarray) -> np.ndarray:
     """Boolean per measurement: the body is inside its camera's frustum, occluded or not; with
     :func:`true_visibility`, ``in_frustum & ~visible`` is what an occluder hid."""
     return signed_distances_numeric(model, x_true, occlusions=False) < 0.0
+
+
+def guard_availabilities(model: TeamModel, x: Any, slope: Any, margin: Any, occlusions: bool = True) -> list[Any]:
+    """Availability (Eq. 7) of the target in every quadrotor camera's view with ``margin`` (m)."""
+    return [
+        availability(sd + margin, slope) for sd in signed_distances(model, x, occlusions, guard_measurements(model))
+    ]
 
 
 def availabilities(

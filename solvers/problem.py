@@ -31,8 +31,8 @@ import numpy as np
 
 from occtrack.belief import measurement_weights
 from occtrack.models import TeamModel
-from occtrack.objective import CostWeights, belief_space_cost, collision_cost
-from occtrack.visibility import availabilities
+from occtrack.objective import CostWeights, belief_space_cost, collision_cost, guard_margin_of, guard_miss
+from occtrack.visibility import availabilities, guard_availabilities
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,16 @@ class PlanningProblem:
         cov = ca.reshape(p[dim : dim + dim * dim], dim, dim)
         slope, margin = p[-2], p[-1]
         controls = [w[3 * n * k : 3 * n * (k + 1)] for k in range(h)]
-        terms = belief_space_cost(model, spec.weights, mean, cov, controls, lambda m: self.sensing(m, slope, margin))
+        self.guard = guard_function(spec, gradient=False) if spec.weights.guard else None
+        terms = belief_space_cost(
+            model,
+            spec.weights,
+            mean,
+            cov,
+            controls,
+            lambda m: self.sensing(m, slope, margin),
+            (lambda m: self.guard(m, slope)) if self.guard is not None else None,
+        )
         traces, collision, effort, total = terms.traces, terms.collision, terms.effort, terms.total
         self.cost = ca.Function("cost", [w, p], [total], ["w", "p"], ["cost"])
         self.cost_and_gradient = ca.Function(
@@ -113,6 +122,20 @@ class PlanningProblem:
     def controls(self, w: np.ndarray) -> np.ndarray:
         """``w`` as ``(horizon, n_quads, 3)``."""
         return np.asarray(w, float).reshape(self.spec.horizon, self.spec.model.layout.n_quads, 3)
+
+
+@functools.lru_cache(maxsize=32)
+def guard_function(spec: ProblemSpec, gradient: bool = True) -> ca.Function:
+    """SX function ``(mean, slope) -> miss`` (and, with ``gradient``, its gradient in the mean)
+    of :func:`occtrack.objective.guard_miss` with the margin of ``spec.weights.guard_time`` at
+    the mean's target speed, over every occluder (the pruned planner uses it unpruned)."""
+    model = spec.model
+    mean = ca.SX.sym("mean", model.layout.dim)
+    slope = ca.SX.sym("slope")
+    margin = guard_margin_of(model, mean, spec.weights.guard_time)
+    miss = guard_miss(model, guard_availabilities(model, mean, slope, margin, spec.occlusions))
+    outputs, names = ([miss, ca.gradient(miss, mean)], ["miss", "gradient"]) if gradient else ([miss], ["miss"])
+    return ca.Function("guard", [mean, slope], outputs, ["mean", "slope"], names)
 
 
 #: The margin never exceeds this share of the widest view's half-width (at the far plane): a

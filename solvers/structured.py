@@ -17,12 +17,13 @@ cost nothing.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from solvers.covariance_adjoint import InformationPattern, Recursion, numba_module, structured_numba
-from solvers.problem import ProblemSpec
+from solvers.problem import ProblemSpec, guard_function
 from solvers.pruning import ActiveSet, measurement_rows
 from solvers.sensing_kernels import (
     PAD_HEIGHT,
@@ -184,6 +185,10 @@ class StructuredProblem:
         total = float(cfg.alpha * traces.sum() + cfg.beta * collision + cfg.gamma * effort)
         if cfg.altitude:
             total += cfg.altitude * altitude
+        guard_adjoint = None
+        if cfg.guard:
+            missed, guard_adjoint = self._guard(w, gradient)
+            total += cfg.guard * missed
         if not gradient:
             return total, None
         if glue is not None:
@@ -195,6 +200,8 @@ class StructuredProblem:
             if cfg.altitude:
                 penalty[:, :, 2] += cfg.altitude * altitude_grad
             adjoint = adjoint.reshape(h, self.table_rows, 3)
+            if guard_adjoint is not None:
+                adjoint += cfg.guard * guard_adjoint
             grad = glue.control_gradient(adjoint, n, penalty, model.transition, model.control_matrix, u, cfg.gamma)
             return total, grad
         for (group, d_camera, d_body, d_occluders), (v_camera, v_body, v_occluders) in zip(
@@ -207,6 +214,8 @@ class StructuredProblem:
         size = h * self.table_rows * 3
         adj = np.bincount(self._scatter, weights=self._values, minlength=size).reshape(h, self.table_rows, 3)
         adj[:, :n] += cfg.beta * collision_grad
+        if guard_adjoint is not None:
+            adj += cfg.guard * guard_adjoint
         if cfg.altitude:
             adj[:, :n, 2] += cfg.altitude * altitude_grad
         adj_means = np.zeros((h, self.dim))
@@ -220,6 +229,22 @@ class StructuredProblem:
             carry = model.transition.T @ carry
         return total, grad.ravel()
 
+    def _guard(self, w: np.ndarray, gradient: bool) -> tuple[float, np.ndarray | None]:
+        """Sum over the steps of :func:`occtrack.objective.guard_miss` and, with ``gradient``,
+        its gradient with respect to the position table ``(h, rows, 3)``: every occluder counts
+        (:func:`solvers.problem.guard_function`), pruned or not."""
+        n, h = self.n, self.h
+        means = self.means(w)
+        outputs = _mapped_guard(self.spec, gradient, h)(means.T, self.slope)
+        if not gradient:
+            return float(np.sum(np.asarray(outputs))), None
+        miss, grad = (np.asarray(value) for value in outputs)
+        table = np.zeros((h, self.table_rows, 3))
+        grad = grad.T  # (h, dim)
+        table[:, :n] = grad[:, : 3 * n].reshape(h, n, 3)
+        table[:, n, :2] = grad[:, 3 * n : 3 * n + 2]  # the target's velocity does not move with the controls
+        return float(np.sum(miss)), table
+
     def _penalties(self, quads: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
         """Collision and altitude terms of Eq. 6 and their gradients at ``quads`` ``(h, n, 3)``."""
         model, cfg = self.spec.model, self.spec.weights
@@ -231,6 +256,12 @@ class StructuredProblem:
         collision, collision_grad = _collision(quads, self._pairs, self._incidence, cfg.collision_distance_sq)
         altitude, altitude_grad = _altitude(quads[..., 2], model.min_altitude, model.max_altitude)
         return collision, collision_grad, altitude, altitude_grad
+
+
+@functools.lru_cache(maxsize=32)
+def _mapped_guard(spec: ProblemSpec, gradient: bool, steps: int):
+    """:func:`solvers.problem.guard_function` mapped over the ``steps`` planned means."""
+    return guard_function(spec, gradient).map(steps)
 
 
 def _collision(quads: np.ndarray, pairs, incidence: np.ndarray, d_max: float) -> tuple[float, np.ndarray]:

@@ -16,9 +16,9 @@ import pytest
 from occtrack.belief import initial_covariance
 from occtrack.geometry.reference import signed_distance_in_plane_exact
 from occtrack.models import TeamModel
-from occtrack.objective import CostWeights, availability_sensing, belief_space_cost
+from occtrack.objective import CostWeights, availability_sensing, belief_space_cost, guard_margin_of, guard_miss
 from occtrack.scenario import scenario_from_mapping
-from occtrack.visibility import availabilities
+from occtrack.visibility import availabilities, guard_availabilities
 from solvers.problem import planning_problem, spec_from_scenario
 
 SLOPE = 5.0  # 1/m
@@ -180,7 +180,9 @@ def test_the_planners_casadi_cost_is_the_numeric_belief_space_cost(horizon):
             cov,
             controls,
             availability_sensing(model, spec.weights, lambda x: availabilities(model, x, 20.0)),
+            lambda x: guard_miss(model, guard_availabilities(model, x, 20.0, guard_margin_of(model, x, 0.5))),
         )
+        assert spec.weights.guard == pytest.approx(1e6 * 0.0045) and spec.weights.guard_time == 0.5  # defaults
         p = problem.parameters(mean, cov, 20.0)
         assert float(problem.cost(w, p)) == pytest.approx(float(terms.total), rel=1e-10)
         traces, collision, effort = problem.terms(w, p)
