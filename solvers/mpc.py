@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from occtrack.objective import guard_margin_of
 from solvers.base import Plan, PlanStats, PlanStatus
 from solvers.blas import single_blas_thread
 from solvers.problem import ProblemSpec, planning_problem, target_margin
@@ -104,7 +105,7 @@ class BeliefSpacePlanner:
         if self.pruning is Pruning.OFF:
             planning_problem(spec)  # build the full problem now, not during the first plan
         else:
-            prebuild_kernels(spec.model, options.compiled_kernels, spec.occlusions)
+            prebuild_kernels(spec.model, options.compiled_kernels, spec.occlusions, bool(spec.weights.guard))
         #: The active set of the last plan with pruning on (None otherwise).
         self.last_active: ActiveSet | None = None
         if self.backend is SolverBackend.BUILTIN:
@@ -213,6 +214,11 @@ class BeliefSpacePlanner:
         margin = target_margin(self.spec.model, mean, self.options.margin_time)
         if self.pruning is not Pruning.ON:
             return margin, None
+        weights = self.spec.weights
+        # The smaller of the two target margins bounds the guard's availabilities too.
+        smallest = (
+            min(margin, float(guard_margin_of(self.spec.model, mean, weights.guard_time))) if weights.guard else margin
+        )
         # The softest slope of the continuation bounds the availability of every slope.
         active = active_set(
             self.spec.model,
@@ -220,7 +226,7 @@ class BeliefSpacePlanner:
             cov,
             self.spec.horizon,
             min(self.slopes),
-            margin,
+            smallest,
             self.options.pruning_settings,
             self.spec.occlusions,
         )

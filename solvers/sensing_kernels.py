@@ -118,9 +118,10 @@ def measurement_specs(model: TeamModel, occlusions: bool = True) -> tuple[tuple[
 
 
 @functools.lru_cache(maxsize=256)
-def weight_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
+def weight_kernel(source: KernelSpec | TeamModel, slots: int, availability_only: bool = False) -> ca.Function:
     """SX ``(camera[3], body[3], occluders[3 x slots], slope, margin) -> (w, dw/dcamera,
-    dw/dbody, dw/doccluders)`` with ``w = delta^2 / r``.
+    dw/dbody, dw/doccluders)`` with ``w = delta^2 / r`` (``availability_only``: ``w = delta``,
+    for the guard term of :func:`occtrack.objective.guard_miss`).
 
     ``margin`` is added to the signed distance (the target margin for target measurements,
     0 for the others, as in :func:`occtrack.visibility.availabilities`). The gradient comes out
@@ -136,14 +137,14 @@ def weight_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
     sd = signed_distance_to_view(c, b, o, spec.camera.view, spec.body_radius, spec.prisms)
     delta = availability(sd + margin, slope)
     distance_sq = sum((bi - ci) * (bi - ci) for bi, ci in zip(b, c, strict=True))
-    weight = delta * delta / spec.camera.noise_variance(distance_sq)
+    weight = delta if availability_only else delta * delta / spec.camera.noise_variance(distance_sq)
     grads = (
         [ca.densify(ca.gradient(weight, v)) for v in (camera, body, occluders)]
         if slots
         else [ca.densify(ca.gradient(weight, v)) for v in (camera, body)] + [ca.SX(3, 0)]
     )
     return ca.Function(
-        f"weight{slots}",
+        f"availability{slots}" if availability_only else f"weight{slots}",
         [camera, body, occluders, slope, margin],
         [weight, *grads],
         ["camera", "body", "occluders", "slope", "margin"],
@@ -154,10 +155,15 @@ def weight_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
 class MappedKernel:
     """:func:`weight_kernel` mapped over ``size`` instances, on persistent buffers."""
 
-    def __init__(self, source: KernelSpec | TeamModel, slots: int, size: int, compiled: bool = True) -> None:
+    def __init__(
+        self, source: KernelSpec | TeamModel, slots: int, size: int, compiled: bool = True, availability_only=False
+    ) -> None:
         self.slots, self.size = slots, size
         spec = KernelSpec.of(source)
-        kernel = compiled_kernel(spec, slots) if compiled else weight_kernel(spec, slots)
+        if compiled:
+            kernel = compiled_kernel(spec, slots, availability_only)
+        else:
+            kernel = weight_kernel(spec, slots, availability_only)
         mapped = kernel.map("weights", "serial", size, [3], [])
         self.camera, self.body = np.zeros(3 * size), np.zeros(3 * size)
         self.occluders, self.slope, self.margin = np.zeros(3 * slots * size), np.zeros(1), np.zeros(size)
@@ -200,21 +206,28 @@ class MappedKernel:
 
 
 @functools.lru_cache(maxsize=256)
-def compiled_kernel(source: KernelSpec | TeamModel, slots: int) -> ca.Function:
+def compiled_kernel(source: KernelSpec | TeamModel, slots: int, availability_only: bool = False) -> ca.Function:
     """:func:`weight_kernel` compiled to C (:mod:`solvers.kernel_cache`)."""
-    return kernel_cache.compiled(weight_kernel(KernelSpec.of(source), slots))
+    return kernel_cache.compiled(weight_kernel(KernelSpec.of(source), slots, availability_only))
 
 
-def prebuild_kernels(model: TeamModel, compiled: bool = True, occlusions: bool = True) -> None:
+def prebuild_kernels(model: TeamModel, compiled: bool = True, occlusions: bool = True, guard: bool = False) -> None:
     """Build the kernels of every occluder count a team can have (up to ``n``), so that no plan
     pays for a build: interpreted, about 25 ms each; compiled, about a second each the first
-    time on a machine and milliseconds from the disk cache afterwards."""
+    time on a machine and milliseconds from the disk cache afterwards. ``guard``: the
+    availability kernels of the guard term too."""
     for spec in measurement_specs(model, occlusions)[0]:
         for slots in KERNEL_SLOTS:
             if slots <= kernel_slots(model.layout.n_quads):
-                compiled_kernel(spec, slots) if compiled else weight_kernel(spec, slots)
+                for availability_only in (False, True) if guard else (False,):
+                    if compiled:
+                        compiled_kernel(spec, slots, availability_only)
+                    else:
+                        weight_kernel(spec, slots, availability_only)
 
 
 @functools.lru_cache(maxsize=256)
-def mapped_kernel(spec: KernelSpec, slots: int, size: int, compiled: bool = True) -> MappedKernel:
-    return MappedKernel(spec, slots, size, compiled)
+def mapped_kernel(
+    spec: KernelSpec, slots: int, size: int, compiled: bool = True, availability_only: bool = False
+) -> MappedKernel:
+    return MappedKernel(spec, slots, size, compiled, availability_only)

@@ -17,13 +17,13 @@ cost nothing.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from occtrack.objective import guard_margin_of
 from solvers.covariance_adjoint import InformationPattern, Recursion, numba_module, structured_numba
-from solvers.problem import ProblemSpec, guard_function
+from solvers.problem import ProblemSpec
 from solvers.pruning import ActiveSet, measurement_rows
 from solvers.sensing_kernels import (
     PAD_HEIGHT,
@@ -75,39 +75,21 @@ class StructuredProblem:
         self.table[:, n + 1] = model.global_camera
         self.table[:, n + 2, 2] = PAD_HEIGHT
         offsets = (np.arange(h) * self.table_rows)[:, None]
-        self.groups: list[_Group] = []
+        self._offsets = offsets
         counts = np.array([len(o) for o in active.occluders], dtype=int)
-        specs, spec_of = measurement_specs(model, spec.occlusions)
-        spec_of = spec_of[kept]
-        # Groups share a camera (one kernel each) and an occluder-slot count.
-        grouping = [
-            (specs[s], slot, members[rows])
-            for s in dict.fromkeys(spec_of.tolist())
-            for members in [np.flatnonzero(spec_of == s)]
-            for slot, rows in group_by_slots(counts[members], h, compiled)
-        ]
-        for kernel_spec, slot, rows in grouping:
-            occ = np.full((len(rows), slot), n + 2, dtype=int)
-            lengths = counts[rows]
-            if lengths.any():  # fill each row's first len(occluders) slots, all at once
-                filled = np.arange(slot)[None, :] < lengths[:, None]
-                occ[filled] = np.concatenate([active.occluders[r] for r in rows])
-            target = bodies[kept[rows]] == n
-            kernel = mapped_kernel(kernel_spec, slot, capacity(h * len(rows)), compiled)
-            if any(g.kernel is kernel for g in self.groups):  # outputs are views: one kernel per group
-                kernel = MappedKernel(kernel_spec, slot, capacity(h * len(rows)), compiled)
-            self.groups.append(
-                _Group(
-                    rows,
-                    slot,
-                    (offsets + cameras[kept[rows]][None]).ravel(),
-                    (offsets + bodies[kept[rows]][None]).ravel(),
-                    (offsets[:, :, None] + occ[None]).reshape(h * len(rows), slot),
-                    np.tile(np.where(target, float(margin), 0.0), h),
-                    kernel,
-                    kernel.views(h * len(rows)),
-                )
-            )
+        self.groups: list[_Group] = []
+        self.guard_groups: list[_Group] = []
+        target = bodies[kept] == n
+        self._build_groups(np.arange(len(kept)), counts, np.where(target, float(margin), 0.0), compiled, False)
+        # The guard term (occtrack.objective.guard_miss): the quadrotor cameras' target
+        # measurements again, with the guard's margin, their availability only. A pruned one has
+        # an availability below the pruning threshold (planner.prepare prunes with the smaller of
+        # the two margins), so it counts as 1 - delta = 1; its kept occluders are exact for any margin.
+        self.guard_margin = 0.0
+        if spec.weights.guard:
+            self.guard_margin = float(guard_margin_of(model, self.mean0, spec.weights.guard_time))
+            guarded = np.flatnonzero(target & (cameras[kept] < n))
+            self._build_groups(guarded, counts, np.full(len(kept), self.guard_margin), compiled, True)
         # Where each kernel output's adjoint goes in the flattened position table (row, axis).
         rows_of = [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups]
         rows_all = np.concatenate(rows_of) if rows_of else np.zeros(0, int)
@@ -130,6 +112,47 @@ class StructuredProblem:
         self._incidence = np.zeros((len(first), n))
         self._incidence[np.arange(len(first)), first] = 1.0
         self._incidence[np.arange(len(first)), second] = -1.0
+
+    def _build_groups(self, members, counts, margins, compiled: bool, guard: bool) -> None:
+        """Kernel groups over the active measurements ``members`` (positions in the active set):
+        one per camera model and occluder-slot count; ``guard``: availability kernels, into
+        :attr:`guard_groups`."""
+        model, active, n, h = self.spec.model, self.active, self.n, self.h
+        cameras, bodies = measurement_rows(model)
+        kept = active.measurements
+        offsets = self._offsets
+        specs, spec_of = measurement_specs(model, self.spec.occlusions)
+        spec_of = spec_of[kept]
+        members = np.asarray(members, dtype=int)
+        grouping = [
+            (specs[s], slot, chosen[rows])
+            for s in dict.fromkeys(spec_of[members].tolist())
+            for chosen in [members[spec_of[members] == s]]
+            for slot, rows in group_by_slots(counts[chosen], h, compiled)
+        ]
+        groups = self.guard_groups if guard else self.groups
+        for kernel_spec, slot, rows in grouping:
+            occ = np.full((len(rows), slot), n + 2, dtype=int)
+            lengths = counts[rows]
+            if lengths.any():  # fill each row's first len(occluders) slots, all at once
+                filled = np.arange(slot)[None, :] < lengths[:, None]
+                occ[filled] = np.concatenate([active.occluders[r] for r in rows])
+            size = capacity(h * len(rows))
+            kernel = mapped_kernel(kernel_spec, slot, size, compiled, guard)
+            if any(g.kernel is kernel for g in self.groups + self.guard_groups):  # outputs are views
+                kernel = MappedKernel(kernel_spec, slot, size, compiled, guard)
+            groups.append(
+                _Group(
+                    rows,
+                    slot,
+                    (offsets + cameras[kept[rows]][None]).ravel(),
+                    (offsets + bodies[kept[rows]][None]).ravel(),
+                    (offsets[:, :, None] + occ[None]).reshape(h * len(rows), slot),
+                    np.tile(margins[rows], h),
+                    kernel,
+                    kernel.views(h * len(rows)),
+                )
+            )
 
     def means(self, w: np.ndarray) -> np.ndarray:
         """Planned means after each step, ``(h, dim)`` (Eq. 5d with ML observations)."""
@@ -185,10 +208,12 @@ class StructuredProblem:
         total = float(cfg.alpha * traces.sum() + cfg.beta * collision + cfg.gamma * effort)
         if cfg.altitude:
             total += cfg.altitude * altitude
-        guard_adjoint = None
-        if cfg.guard:
-            missed, guard_adjoint = self._guard(w, gradient)
+        guard_partials = []
+        if self.guard_groups:
+            missed, guard_partials = self._guard(flat, glue, gradient)
             total += cfg.guard * missed
+        elif cfg.guard:  # every guarded measurement pruned: no camera near, 1 - delta = 1 each step
+            total += cfg.guard * h
         if not gradient:
             return total, None
         if glue is not None:
@@ -199,9 +224,9 @@ class StructuredProblem:
             penalty = cfg.beta * collision_grad
             if cfg.altitude:
                 penalty[:, :, 2] += cfg.altitude * altitude_grad
+            for group, seed, d_camera, d_body, d_occluders in guard_partials:
+                glue.scatter(adjoint, seed, group.cameras, group.bodies, group.occluders, d_camera, d_body, d_occluders)
             adjoint = adjoint.reshape(h, self.table_rows, 3)
-            if guard_adjoint is not None:
-                adjoint += cfg.guard * guard_adjoint
             grad = glue.control_gradient(adjoint, n, penalty, model.transition, model.control_matrix, u, cfg.gamma)
             return total, grad
         for (group, d_camera, d_body, d_occluders), (v_camera, v_body, v_occluders) in zip(
@@ -214,8 +239,11 @@ class StructuredProblem:
         size = h * self.table_rows * 3
         adj = np.bincount(self._scatter, weights=self._values, minlength=size).reshape(h, self.table_rows, 3)
         adj[:, :n] += cfg.beta * collision_grad
-        if guard_adjoint is not None:
-            adj += cfg.guard * guard_adjoint
+        flat_adj = adj.reshape(-1, 3)
+        for group, seed, d_camera, d_body, d_occluders in guard_partials:
+            np.add.at(flat_adj, group.cameras, seed[:, None] * d_camera)
+            np.add.at(flat_adj, group.bodies, seed[:, None] * d_body)
+            np.add.at(flat_adj, group.occluders, seed[:, None, None] * d_occluders)
         if cfg.altitude:
             adj[:, :n, 2] += cfg.altitude * altitude_grad
         adj_means = np.zeros((h, self.dim))
@@ -229,21 +257,41 @@ class StructuredProblem:
             carry = model.transition.T @ carry
         return total, grad.ravel()
 
-    def _guard(self, w: np.ndarray, gradient: bool) -> tuple[float, np.ndarray | None]:
-        """Sum over the steps of :func:`occtrack.objective.guard_miss` and, with ``gradient``,
-        its gradient with respect to the position table ``(h, rows, 3)``: every occluder counts
-        (:func:`solvers.problem.guard_function`), pruned or not."""
-        n, h = self.n, self.h
-        means = self.means(w)
-        outputs = _mapped_guard(self.spec, gradient, h)(means.T, self.slope)
+    def _guard(self, flat: np.ndarray, glue, gradient: bool) -> tuple[float, list]:
+        """``sum_k prod_j (1 - delta_kj)`` over the guard groups' availabilities (``guard_miss``
+        at every step) and, with ``gradient``, per group its seeds ``guard * d miss / d delta``
+        with the kernels' gradients, for the scatter onto the positions."""
+        h = self.h
+        columns, outputs = [], []
+        for group in self.guard_groups:
+            count = len(group.cameras)
+            camera, body, occluders, margin = group.inputs
+            if glue is not None:
+                glue.gather(flat, group.cameras, group.bodies, group.occluders, camera, body, occluders)
+            else:
+                np.take(flat, group.cameras, axis=0, out=camera)
+                np.take(flat, group.bodies, axis=0, out=body)
+                np.take(flat, group.occluders, axis=0, out=occluders)
+            margin[:] = group.margins
+            group.kernel.slope[0] = self.slope
+            values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
+            columns.append(values.reshape(h, len(group.rows)))
+            outputs.append((d_camera, d_body, d_occluders))
+        keep = 1.0 - np.concatenate(columns, axis=1)  # (h, guarded): 1 - delta
+        missed = float(np.prod(keep, axis=1).sum())
         if not gradient:
-            return float(np.sum(np.asarray(outputs))), None
-        miss, grad = (np.asarray(value) for value in outputs)
-        table = np.zeros((h, self.table_rows, 3))
-        grad = grad.T  # (h, dim)
-        table[:, :n] = grad[:, : 3 * n].reshape(h, n, 3)
-        table[:, n, :2] = grad[:, 3 * n : 3 * n + 2]  # the target's velocity does not move with the controls
-        return float(np.sum(miss)), table
+            return missed, []
+        # d/d delta_j of prod_i (1 - delta_i) = -prod_{i != j} (1 - delta_i), without dividing.
+        before = np.cumprod(np.hstack([np.ones((h, 1)), keep[:, :-1]]), axis=1)
+        after = np.cumprod(np.hstack([np.ones((h, 1)), keep[:, :0:-1]]), axis=1)[:, ::-1]
+        seeds = -self.spec.weights.guard * before * after
+        partials, start = [], 0
+        for group, (d_camera, d_body, d_occluders) in zip(self.guard_groups, outputs, strict=True):
+            width = len(group.rows)
+            seed = np.ascontiguousarray(seeds[:, start : start + width]).ravel()
+            partials.append((group, seed, d_camera, d_body, d_occluders))
+            start += width
+        return missed, partials
 
     def _penalties(self, quads: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
         """Collision and altitude terms of Eq. 6 and their gradients at ``quads`` ``(h, n, 3)``."""
@@ -256,12 +304,6 @@ class StructuredProblem:
         collision, collision_grad = _collision(quads, self._pairs, self._incidence, cfg.collision_distance_sq)
         altitude, altitude_grad = _altitude(quads[..., 2], model.min_altitude, model.max_altitude)
         return collision, collision_grad, altitude, altitude_grad
-
-
-@functools.lru_cache(maxsize=32)
-def _mapped_guard(spec: ProblemSpec, gradient: bool, steps: int):
-    """:func:`solvers.problem.guard_function` mapped over the ``steps`` planned means."""
-    return guard_function(spec, gradient).map(steps)
 
 
 def _collision(quads: np.ndarray, pairs, incidence: np.ndarray, d_max: float) -> tuple[float, np.ndarray]:

@@ -15,7 +15,7 @@ import pytest
 
 from occtrack.belief import initial_covariance
 from occtrack.geometry.reference import signed_distance_in_plane_exact
-from occtrack.models import TeamModel
+from occtrack.models import GLOBAL_CAMERA, TARGET, TeamModel
 from occtrack.objective import CostWeights, availability_sensing, belief_space_cost, guard_margin_of, guard_miss
 from occtrack.scenario import scenario_from_mapping
 from occtrack.visibility import availabilities, guard_availabilities
@@ -188,3 +188,34 @@ def test_the_planners_casadi_cost_is_the_numeric_belief_space_cost(horizon):
         traces, collision, effort = problem.terms(w, p)
         np.testing.assert_allclose(np.asarray(traces).ravel(), [float(t) for t in terms.traces], rtol=1e-10)
         assert float(effort) == pytest.approx(float(w @ w), rel=1e-12)
+
+
+def test_the_guard_term_in_closed_form():
+    """``guard_margin_of``: the distance covered in guard_time at the estimated speed, capped at
+    the widest view's half-width at its far plane; ``guard_miss``: the product of 1 - delta;
+    the weight alpha * guard_weight, off with guard_time 0."""
+    from dataclasses import replace
+
+    from occtrack.objective import GUARD_MAX_SHARE
+
+    scenario = _scenario(3, horizon=2)
+    model = spec_from_scenario(scenario).model
+    mean = np.zeros(model.layout.dim)
+    t = model.layout.target.start
+    mean[t + 2 : t + 4] = [0.6, 0.8]  # 1 m/s
+    assert float(guard_margin_of(model, mean, 0.5)) == pytest.approx(0.5)
+    cap = GUARD_MAX_SHARE * max(v.far * min(v.tan_half_x, v.tan_half_y) for v in model.quad_views)
+    assert float(guard_margin_of(model, mean, 10.0)) == pytest.approx(cap)
+    assert guard_miss(model, [0.2, 0.5, 0.9]) == pytest.approx(0.8 * 0.5 * 0.1)
+    weights = CostWeights.from_settings(scenario.planner)
+    assert weights.guard == pytest.approx(scenario.planner.alpha * scenario.planner.guard_weight)
+    off = CostWeights.from_settings(replace(scenario.planner, guard_time=0.0))
+    assert off.guard == 0.0 and off.guard_time == 0.0
+    # A camera right above a target at rest, low enough that its footprint is narrow: the guard
+    # availability is the Eq. 7 availability with the margin, the product over the three cameras.
+    mean[t + 2 : t + 4] = 0.0
+    deltas = guard_availabilities(model, mean, 5.0, 0.3)
+    assert len(deltas) == model.layout.n_quads
+    shifted = availabilities(model, mean, 5.0, target_margin=0.3)
+    target_rows = [k for k, m in enumerate(model.measurements) if m.body == TARGET and m.camera != GLOBAL_CAMERA]
+    np.testing.assert_allclose([float(d) for d in deltas], [float(shifted[k]) for k in target_rows], rtol=1e-12)
