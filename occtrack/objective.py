@@ -19,8 +19,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from occtrack.backend import ops_for
 from occtrack.belief import information_update, measurement_weights, predict, target_cov_trace
 from occtrack.models import TeamModel
@@ -105,7 +103,8 @@ def guard_margin_of(model: TeamModel, mean: Any, guard_time: float) -> Any:
     ``mean``, at most :data:`GUARD_MAX_SHARE` of the widest view's half-width (numbers or SX)."""
     velocity = mean[model.layout.target][2:4]
     ops = ops_for(velocity)
-    speed = ops.sqrt(ops.mm(velocity.T, velocity) + 1e-12) if ops.symbolic else float(np.linalg.norm(velocity))
+    # The same smooth norm in both forms (1e-12 m^2/s^2 keeps its gradient finite at rest).
+    speed = ops.sqrt(ops.mm(velocity.T, velocity) + 1e-12) if ops.symbolic else math.sqrt(velocity @ velocity + 1e-12)
     cap = GUARD_MAX_SHARE * max(view.far * min(view.tan_half_x, view.tan_half_y) for view in model.quad_views)
     return ops.minimum(guard_time * speed, cap)
 

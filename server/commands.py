@@ -306,7 +306,7 @@ def run_planner(args: argparse.Namespace) -> int:
     from server.config import service_settings
     from server.planner_service import ServiceSettings, serve
     from server.schema import DEFAULT_MAX_PAYLOAD_BYTES
-    from server.workers import worker_record_path
+    from server.workers import default_workers, worker_record_path
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     args.workers = default_workers(args)
@@ -355,29 +355,6 @@ def run_planner(args: argparse.Namespace) -> int:
     )
     record_command.print_recording(started)
     return 0
-
-
-def default_workers(args: argparse.Namespace) -> int:
-    """``--workers`` as given, else the cores this process may use, but 1 with ``--config``
-    (workers need the built-in config) or ``--record`` (one file, as without workers)."""
-    from occtrack.errors import InputError
-
-    if args.workers is not None:
-        if args.workers < 1:
-            raise InputError(f"--workers: must be >= 1, got {args.workers}")
-        return args.workers
-    if args.config is not None or args.record is not None:
-        return 1
-    return usable_cores()
-
-
-def usable_cores() -> int:
-    """The CPUs this process may run on (its affinity mask where the system has one)."""
-    import os
-
-    if hasattr(os, "sched_getaffinity"):
-        return max(1, len(os.sched_getaffinity(0)))
-    return max(1, os.cpu_count() or 1)
 
 
 def _run_workers(args: argparse.Namespace, settings, zenoh_settings) -> int:

@@ -24,9 +24,29 @@ import sys
 import time
 from pathlib import Path
 
+from occtrack.errors import InputError
 from server.signals import SUPERVISOR_PID_ENV
 
 log = logging.getLogger("occtrack.server.workers")
+
+
+def default_workers(args: argparse.Namespace) -> int:
+    """``--workers`` as given, else the cores this process may use, but 1 with ``--config``
+    (workers need the built-in config) or ``--record`` (one file, as without workers)."""
+    if args.workers is not None:
+        if args.workers < 1:
+            raise InputError(f"--workers: must be >= 1, got {args.workers}")
+        return args.workers
+    if args.config is not None or args.record is not None:
+        return 1
+    return usable_cores()
+
+
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity mask where the system has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
 
 
 def worker_record_path(path: Path, k: int, restart: int = 0) -> Path:

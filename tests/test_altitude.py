@@ -82,8 +82,9 @@ def test_the_structured_cost_has_the_same_penalty_and_gradient_as_the_full_probl
 
 @pytest.mark.parametrize("floor", [0.0, 0.8])
 def test_the_planner_keeps_its_plan_above_the_clearance(floor):
-    """Without a clearance the plan dives to 0.7 m; with 0.8 m it stays above (within 2 mm)."""
-    scenario = scenario_from_mapping({"quadrotors": {"min_altitude": floor}})
+    """Without a clearance the plan dives to 0.7 m; with 0.8 m it stays above (within 2 mm).
+    Eq. 6 without the guard term, which would hold a camera high for the target's sake."""
+    scenario = scenario_from_mapping({"quadrotors": {"min_altitude": floor}, "planner": {"guard_time": 0.0}})
     model = TeamModel.from_scenario(scenario)
     planner = make_planner("ours", scenario, model, planner_rng(0))
     mean, cov = _low_belief(scenario, model)

@@ -150,7 +150,10 @@ def test_the_fast_figure_eight_stays_tracked_where_the_stated_noise_loses_it():
     for seed in (24,):
         results = {}
         for adapt in (False, True):
-            scenario = with_overrides(load_scenario("figure8_fast"), [("target.adapt_accel", adapt)])
+            # The guard term off: it holds a camera high enough that the plain filter keeps the
+            # target too; this test is about the filter.
+            overrides = [("target.adapt_accel", adapt), ("planner.guard_time", 0.0)]
+            scenario = with_overrides(load_scenario("figure8_fast"), overrides)
             planner = make_planner("ours", scenario, TeamModel.from_scenario(scenario), planner_rng(seed))
             log = simulate(scenario, planner, seed)
             results[adapt] = run_metrics(log)

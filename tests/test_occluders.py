@@ -201,11 +201,13 @@ def test_bad_occluders_are_one_line_errors_naming_the_field(occluder, field):
 
 def test_on_the_wall_scenario_ours_tracks_better_than_no_occlusion():
     """scenarios/wall.toml, 2 seeds x 120 steps (the fuller measurement is in docs/planner.md):
-    the occlusion-aware planner keeps its views and relays clear of the wall's shadow."""
+    the occlusion-aware planner keeps its views and relays clear of the wall's shadow. Eq. 6
+    without the guard term (which holds every team higher, where the wall hides less)."""
+    from occtrack.experiments.robustness import with_overrides
     from occtrack.sim.run import planner_rng, simulate
     from solvers import make_planner
 
-    scenario = load_scenario("wall")
+    scenario = with_overrides(load_scenario("wall"), [("planner.guard_time", 0.0)])
     model = TeamModel.from_scenario(scenario)
     errors = {}
     for method in ("ours", "no-occlusion"):

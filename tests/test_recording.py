@@ -124,9 +124,10 @@ def test_scene_draws_frusta_shadows_and_plans(recorded):
             quads[i], geometry.camera_occluders(quads, i), scenario.quadrotors.body_radius
         )
         drawn = [(*xyz(c.pose.position)[:2], c.size.x / 2) for c in camera.cylinders]
-        # The CSV keeps 9 significant digits, and a shadow cast far out on the ground (12 m here)
-        # multiplies that rounding, so positions agree to 10 µm rather than to machine precision.
-        np.testing.assert_allclose(drawn, shadows, rtol=1e-7, atol=1e-5)
+        # The CSV keeps 9 significant digits, and a shadow cast far out on the ground (up to
+        # 300 m when two quadrotors fly at nearly one height) multiplies that rounding by the
+        # ratio of its distance to their height gap: agreement to 1e-6 relative, 10 µm absolute.
+        np.testing.assert_allclose(drawn, shadows, rtol=1e-6, atol=1e-5)
     assert len(entity(scene, "camera/global").cylinders) == N  # every quadrotor shadows the global camera
     plan = entity(scene, "plan")
     assert len(plan.lines) == N and all(len(line.points) == scenario.planner.horizon + 1 for line in plan.lines)

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import zenoh
 
-from server.commands import default_workers, usable_cores
 from server.config import client_settings, open_session
 from server.keys import TeamLeaf, team_key
 from server.schema import PlanRequest
 from server.sharding import live_instances, owner_of
 from server.testing import loopback_endpoint, reap, sample_belief, wait_for
+from server.workers import default_workers, usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAMS = [f"w{k}" for k in range(16)]
