@@ -20,7 +20,7 @@ from server.agent_schema import AgentCommand, AgentPlan, decode_agent_command, d
 from server.config import client_settings, open_session
 from server.errors import SchemaError
 from server.keys import AgentLeaf, TeamLeaf, agent_key, agent_of, team_key
-from server.testing import loopback_endpoint, reap, running_router
+from server.testing import loopback_endpoint, reap, running_router, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM = "agents1"
@@ -74,7 +74,6 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                         # Mid-run, with every route in place: each is one log line, and the agents keep serving.
                         for payload in bad_plans:
                             watcher.put(plan_key, payload)
-                        watcher.put(team_key("occtrack", TEAM, TeamLeaf.BELIEF), b"not json")
 
                     def kill_mid_step():
                         # agent 1 has announced its first round of KILL_STEP: the step is under way
@@ -102,7 +101,14 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
 
                     log = simulate(scenario, team, 0, STEPS, on_step)
                     killer.join(60.0)
+                # A bad belief: sent once no other belief follows, since a belief that arrives while
+                # an agent plans is replaced by the next one unparsed (latest wins; a loaded machine).
+                watcher.put(team_key("occtrack", TEAM, TeamLeaf.BELIEF), b"not json")
+                bad_belief_logged = wait_for(
+                    lambda: all("bad belief dropped: not_json" in logs[i].read_text() for i in (0, 2)), 30.0
+                )
                 watch.undeclare()
+            assert bad_belief_logged, [logs[i].read_text() for i in (0, 2)]
             assert killed_at, "agent 1 was never killed"
             # Before the kill every agent answers every step.
             assert all(a == {0, 1, 2} for a in answered[:KILL_STEP]), answered[:KILL_STEP]
@@ -126,7 +132,8 @@ def test_agents_keep_tracking_when_one_dies_and_it_rejoins(tmp_path):
                     assert used is not None and used[0] >= (k - 1) * scenario.dt - 1e-9, (k, j, used)
                 assert all(teammates[k][1][j] is not None for j in (0, 2)), (k, teammates[k][1])  # it hears them
             assert errors.max() < 0.25
-            # The same team from the command line: `simulate --via-zenoh ENDPOINT --agents TEAM`.
+            # The same team from the command line, after the bad belief (they still serve):
+            # `simulate --via-zenoh ENDPOINT --agents TEAM`.
             from occtrack.cli import main
 
             out = tmp_path / "cli"
