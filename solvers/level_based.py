@@ -24,8 +24,9 @@ a level's altitude held by a proportional controller (the method is 2-D: altitud
 optimised); visibility is this project's occlusion-aware field of view (the authors used a
 1.5 m visibility radius in 2-D); a switch to another topology is followed by ``switch_delay``
 = 3 steps in which the topology is kept (the quadrotors change altitude), then neighbours are
-considered again; COBYLA starts from the previous control of the kept topology (zero for a
-new one) with at most ``max_evaluations`` cost evaluations.
+considered again; COBYLA (NLopt's ``LN_COBYLA``, as the authors') starts from the previous
+control of the kept topology (zero for a new one) with at most ``max_evaluations`` cost
+evaluations, initial step half the speed bound, and ends at a 1e-4 m/s step.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ import time
 from dataclasses import dataclass
 
 import casadi as ca
+import nlopt
 import numpy as np
-from scipy.optimize import minimize
 
 from occtrack.belief import information_update, target_cov_trace
 from occtrack.models import GLOBAL_CAMERA, TARGET, TeamModel
@@ -211,22 +212,35 @@ class LevelBasedPlanner:
         return np.concatenate([np.asarray(mean, float), np.asarray(cov, float).ravel(order="F"), allowed, altitudes])
 
     def _optimise(self, mean, cov, topology: Topology) -> tuple[np.ndarray, float, int]:
+        """NLopt's COBYLA (``LN_COBYLA``, the authors' optimiser) within the control bounds, from
+        the topology's previous control; returns the best control evaluated, its cost and the
+        number of evaluations."""
         p = self._parameters(mean, cov, topology)
         bound = self.model.max_speed
-        start = self._controls.get(topology, np.zeros(2 * self.model.layout.n_quads))
+        start = np.clip(self._controls.get(topology, np.zeros(2 * self.model.layout.n_quads)), -bound, bound)
+        best = [start, float(self.cost(start, p))]
+        evaluations = [1]
 
-        def value(u):
-            return float(self.cost(np.clip(u, -bound, bound), p))
+        def value(u, _gradient):
+            u = np.clip(u, -bound, bound)
+            cost = float(self.cost(u, p))
+            evaluations[0] += 1
+            if cost < best[1]:
+                best[:] = [u.copy(), cost]
+            return cost
 
-        result = minimize(
-            value,
-            np.clip(start, -bound, bound),
-            method="COBYLA",
-            bounds=[(-bound, bound)] * len(start),
-            options={"maxiter": self.settings.max_evaluations, "rhobeg": 0.5 * bound},
-        )
-        u = np.clip(np.asarray(result.x, float), -bound, bound)
-        return u, value(u), int(result.nfev)
+        optimiser = nlopt.opt(nlopt.LN_COBYLA, len(start))
+        optimiser.set_lower_bounds(np.full(len(start), -bound))
+        optimiser.set_upper_bounds(np.full(len(start), bound))
+        optimiser.set_min_objective(value)
+        optimiser.set_maxeval(max(1, self.settings.max_evaluations - 1))
+        optimiser.set_initial_step(0.5 * bound)
+        optimiser.set_xtol_abs(1e-4)  # m/s: scipy's COBYLA default final trust-region radius
+        try:
+            optimiser.optimize(start)
+        except (nlopt.RoundoffLimited, RuntimeError):
+            pass  # the best control evaluated so far stands
+        return best[0], best[1], evaluations[0]
 
     def plan(self, mean: np.ndarray, cov: np.ndarray, t: float) -> Plan:
         started = time.perf_counter()
