@@ -4,13 +4,29 @@ this process, and a sample belief. Everything here is bounded in time and closes
 from __future__ import annotations
 
 import contextlib
+import os
 import socket
+import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 
 from server.config import service_settings
 from server.planner_service import PlannerService, ServiceSettings
+
+#: The checkout this module is in (child processes import the project from it).
+CHECKOUT = Path(__file__).resolve().parents[1]
+
+
+def checkout_env() -> dict[str, str]:
+    """This process's environment with the checkout first on ``PYTHONPATH``, for ``occtrack`` child processes."""
+    return {**os.environ, "PYTHONPATH": str(CHECKOUT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def serve_planner_command(*options: str) -> list[str]:
+    """``python -m occtrack serve planner --workers 1 OPTIONS...``: one planning process."""
+    return [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", *options]
 
 
 def free_port() -> int:

@@ -12,7 +12,7 @@ import pytest
 
 from server.client import PlannerClient
 from server.schema import PlanRequest
-from server.testing import loopback_endpoint, reap, sample_belief
+from server.testing import checkout_env, loopback_endpoint, reap, sample_belief, serve_planner_command
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,7 +28,7 @@ def read_line(process, timeout):
 
 def start_service(*extra):
     endpoint = loopback_endpoint()
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = checkout_env()
     process = subprocess.Popen(
         [sys.executable, "-m", "occtrack", "serve", "planner", "--workers", "1", "--listen", endpoint, *extra],
         cwd=ROOT,
@@ -108,7 +108,7 @@ def test_estimator_subprocess_serves_and_stops(tmp_path):
     ds = generate(GeneratorSettings(robots=2, duration=0.3, landmarks=4), np.random.default_rng(0))
     folder = write_dataset(ds, tmp_path / "data")
     endpoint = loopback_endpoint()
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = checkout_env()
     process = subprocess.Popen(
         [
             sys.executable,
@@ -214,7 +214,7 @@ def test_router_subprocess_forwards_between_clients_and_stops_on_signal():
     from server.config import ZenohSettings, open_session
 
     endpoint = loopback_endpoint()
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = checkout_env()
     process = subprocess.Popen(
         [sys.executable, "-m", "occtrack", "serve", "router", "--listen", endpoint],
         cwd=ROOT,
@@ -255,7 +255,7 @@ def test_planner_in_client_mode_serves_through_a_router():
     """The README's hub set-up: `serve router`, a client-mode `serve planner --connect` to it,
     and a PlannerClient that only knows the router's endpoint."""
     router_endpoint = loopback_endpoint()
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = checkout_env()
     router = subprocess.Popen(
         [sys.executable, "-m", "occtrack", "serve", "router", "--listen", router_endpoint],
         cwd=ROOT,
@@ -268,19 +268,7 @@ def test_planner_in_client_mode_serves_through_a_router():
     try:
         assert "occtrack router: listening on " + router_endpoint in (read_line(router, 30.0) or "")
         planner = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "occtrack",
-                "serve",
-                "planner",
-                "--workers",
-                "1",
-                "--mode",
-                "client",
-                "--connect",
-                router_endpoint,
-            ],
+            serve_planner_command("--mode", "client", "--connect", router_endpoint),
             cwd=ROOT,
             env=env,
             stdout=subprocess.PIPE,

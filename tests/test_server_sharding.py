@@ -4,7 +4,6 @@ instance its teams are answered again within 1 s; a joining instance takes its s
 
 import contextlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -20,7 +19,15 @@ from server.config import open_session
 from server.keys import TeamLeaf, team_key
 from server.schema import PlanRequest, decode_plan_reply
 from server.sharding import live_instances, owner_of
-from server.testing import hub_client, reap, running_router, sample_belief, wait_for
+from server.testing import (
+    checkout_env,
+    hub_client,
+    reap,
+    running_router,
+    sample_belief,
+    serve_planner_command,
+    wait_for,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAMS = [f"shard{k}" for k in range(16)]
@@ -37,20 +44,8 @@ def read_line(process, timeout):
 
 @contextlib.contextmanager
 def instance(hub, log_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [
-        sys.executable,
-        "-m",
-        "occtrack",
-        "serve",
-        "planner",
-        "--workers",
-        "1",
-        "--mode",
-        "client",
-        "--connect",
-        hub,
-    ]
+    env = checkout_env()
+    command = serve_planner_command("--mode", "client", "--connect", hub)
     with open(log_path, "w") as log:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
     try:

@@ -4,7 +4,6 @@ exactly as the uninterrupted EKF would."""
 
 import contextlib
 import json
-import os
 import signal
 import sqlite3
 import subprocess
@@ -16,7 +15,7 @@ import numpy as np
 from server.client import PlannerClient
 from server.measurements import default_belief, measurement_message
 from server.state import StateStore
-from server.testing import loopback_endpoint, reap, wait_for
+from server.testing import checkout_env, loopback_endpoint, reap, serve_planner_command, wait_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_server_measurements import local_ekf, synthetic_run  # noqa: E402
@@ -35,20 +34,8 @@ def read_line(process, timeout):
 
 @contextlib.contextmanager
 def service(endpoint, state, log):
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [
-        sys.executable,
-        "-m",
-        "occtrack",
-        "serve",
-        "planner",
-        "--workers",
-        "1",
-        "--listen",
-        endpoint,
-        "--state",
-        str(state),
-    ]
+    env = checkout_env()
+    command = serve_planner_command("--listen", endpoint, "--state", str(state))
     with open(log, "a") as err:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
     try:
