@@ -39,6 +39,24 @@ def kkt_residual(B: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndar
 
 
 @numba.njit(cache=True)
+def _armijo_arc(B, g, lower, upper, x, grad, direction, f0: float, sigma: float, trial) -> bool:
+    """Backtrack along the projection arc ``clip(x + alpha direction)`` from ``alpha = 1`` until
+    the Armijo condition holds; the accepted point is left in ``trial``."""
+    n = x.shape[0]
+    alpha = 1.0
+    while alpha > 1e-12:
+        for i in range(n):
+            trial[i] = min(max(x[i] + alpha * direction[i], lower[i]), upper[i])
+        change = 0.0
+        for i in range(n):
+            change += grad[i] * (trial[i] - x[i])
+        if change < 0.0 and _quadratic(B, g, trial) <= f0 + sigma * change:
+            return True
+        alpha *= 0.5
+    return False
+
+
+@numba.njit(cache=True)
 def solve_box_qp(
     B: np.ndarray,
     g: np.ndarray,
@@ -90,32 +108,11 @@ def solve_box_qp(
             for a in range(count):
                 p[index[a]] = step[a]
         f0 = _quadratic(B, g, x)
-        alpha = 1.0
-        accepted = False
         trial = x.copy()
-        while alpha > 1e-12:
-            for i in range(n):
-                trial[i] = min(max(x[i] + alpha * p[i], lower[i]), upper[i])
-            change = 0.0
-            for i in range(n):
-                change += grad[i] * (trial[i] - x[i])
-            if change < 0.0 and _quadratic(B, g, trial) <= f0 + sigma * change:
-                accepted = True
-                break
-            alpha *= 0.5
+        accepted = _armijo_arc(B, g, lower, upper, x, grad, p, f0, sigma, trial)
         if not accepted:  # no descent along this arc: a projected gradient step instead
             scale = 1.0 / max(np.max(np.abs(np.diag(B))), 1e-300)
-            alpha = 1.0
-            while alpha > 1e-12:
-                for i in range(n):
-                    trial[i] = min(max(x[i] - alpha * scale * grad[i], lower[i]), upper[i])
-                change = 0.0
-                for i in range(n):
-                    change += grad[i] * (trial[i] - x[i])
-                if change < 0.0 and _quadratic(B, g, trial) <= f0 + sigma * change:
-                    accepted = True
-                    break
-                alpha *= 0.5
+            accepted = _armijo_arc(B, g, lower, upper, x, grad, -scale * grad, f0, sigma, trial)
             if not accepted:
                 return x, iteration + 1, False
         x = trial.copy()
