@@ -190,14 +190,7 @@ class StructuredProblem:
         partials = []
         for group in self.groups:
             count = len(group.cameras)
-            camera, body, occluders, margin = group.inputs
-            if glue is not None:
-                glue.gather(flat, group.cameras, group.bodies, group.occluders, camera, body, occluders)
-            else:
-                np.take(flat, group.cameras, axis=0, out=camera)
-                np.take(flat, group.bodies, axis=0, out=body)
-                np.take(flat, group.occluders, axis=0, out=occluders)
-            margin[:] = group.margins  # kernels are shared: load everything before each call
+            _load_inputs(group, flat, glue)
             group.kernel.slope[0] = self.slope
             values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
             weights[:, group.rows] = values.reshape(h, len(group.rows))
@@ -265,14 +258,7 @@ class StructuredProblem:
         columns, outputs = [], []
         for group in self.guard_groups:
             count = len(group.cameras)
-            camera, body, occluders, margin = group.inputs
-            if glue is not None:
-                glue.gather(flat, group.cameras, group.bodies, group.occluders, camera, body, occluders)
-            else:
-                np.take(flat, group.cameras, axis=0, out=camera)
-                np.take(flat, group.bodies, axis=0, out=body)
-                np.take(flat, group.occluders, axis=0, out=occluders)
-            margin[:] = group.margins
+            _load_inputs(group, flat, glue)
             group.kernel.slope[0] = self.slope
             values, d_camera, d_body, d_occluders = group.kernel.evaluate(count)
             columns.append(values.reshape(h, len(group.rows)))
@@ -325,3 +311,16 @@ def _altitude(z: np.ndarray, floor: float, ceiling: float) -> tuple[float, np.nd
     below = np.maximum(floor - z, 0.0)
     above = np.maximum(z - ceiling, 0.0) if np.isfinite(ceiling) else np.zeros_like(z)
     return float(np.sum(below * below) + np.sum(above * above)), 2.0 * (above - below)
+
+
+def _load_inputs(group, flat: np.ndarray, glue) -> None:
+    """Gather a group's camera, body and occluder positions from ``flat`` into its kernel's
+    input buffers, and its margins: kernels are shared, so load everything before each call."""
+    camera, body, occluders, margin = group.inputs
+    if glue is not None:
+        glue.gather(flat, group.cameras, group.bodies, group.occluders, camera, body, occluders)
+    else:
+        np.take(flat, group.cameras, axis=0, out=camera)
+        np.take(flat, group.bodies, axis=0, out=body)
+        np.take(flat, group.occluders, axis=0, out=occluders)
+    margin[:] = group.margins
