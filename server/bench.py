@@ -150,6 +150,18 @@ def _wait_for_instances(endpoint: str, zids: list[str], timeout: float = 30.0) -
     raise RuntimeError(f"the workers {zids} did not see each other within {timeout:g} s")
 
 
+def throughput_row(tp: dict) -> dict:
+    """The JSON row keys of one :func:`throughput` measurement: ``plans_per_s``,
+    ``latency_ms_median``, ``latency_ms_p99``, ``seconds``, ``failures``."""
+    return {
+        "plans_per_s": tp["replies_per_s"],
+        "latency_ms_median": tp["latency"]["median_ms"],
+        "latency_ms_p99": tp["latency"]["p99_ms"],
+        "seconds": tp["seconds"],
+        "failures": tp["failures"],
+    }
+
+
 def throughput(
     method: str,
     teams: int,
@@ -266,17 +278,9 @@ def bench_workers(
                         measured.append((k, tp))
                 size = sum(f.stat().st_size for f in Path(folder).glob("*.mcap"))  # finished by the SIGTERM
             for k, tp in measured:
-                row = {
-                    "method": method,
-                    "workers": w,
-                    "teams": k,
-                    "plans_per_s": tp["replies_per_s"],
-                    "latency_ms_median": tp["latency"]["median_ms"],
-                    "latency_ms_p99": tp["latency"]["p99_ms"],
-                    "seconds": tp["seconds"],
-                    "replies": tp["replies"],
-                    "failures": tp["failures"],
-                } | ({"record": recording} if record else {})
+                row = {"method": method, "workers": w, "teams": k, **throughput_row(tp), "replies": tp["replies"]} | (
+                    {"record": recording} if record else {}
+                )
                 per_plan = [1e3 * cpu / max(tp["replies"], 1) for cpu in tp["cpu_s"]]
                 if w == 1:  # the CPU time of the service process (and of its recording process) per plan
                     row |= {"service_cpu_ms_per_plan": per_plan[0]}

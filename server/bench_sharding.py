@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from server.bench import _cpu_s, _wait_for_instances, throughput
+from server.bench import _cpu_s, _wait_for_instances, throughput, throughput_row
 from server.sharding import owner_of
 from server.testing import loopback_endpoint, reap
 
@@ -90,12 +90,8 @@ def bench_sharding_cost(method: str, teams: int, seconds: float, json_path: Path
                 "method": method,
                 "teams": teams,
                 "teams_owned_by_a": owned_by_a,
-                "plans_per_s": tp["replies_per_s"],
-                "latency_ms_median": tp["latency"]["median_ms"],
-                "latency_ms_p99": tp["latency"]["p99_ms"],
-                "seconds": tp["seconds"],
+                **throughput_row(tp),
                 "cpu_s": cpu,
-                "failures": tp["failures"],
             }
             if setup == "two_owner_a":  # B plans nothing: its CPU above idle is the dropping
                 dropped = tp["replies"] + teams  # every query (and each client's first one)
