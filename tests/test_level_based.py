@@ -80,3 +80,22 @@ def test_a_switch_is_held_for_the_delay_and_controls_stay_in_bounds():
     for first, second in zip(changes, changes[1:], strict=False):
         assert second - first > LevelSettings().switch_delay
     assert changes, "the topology never changed from its initial string"
+
+
+def test_cobyla_returns_the_best_control_it_evaluated_within_bounds_and_budget():
+    """NLopt's COBYLA from a start: the returned control is inside the speed bounds, costs less
+    than the random start (the horizon cost evaluated anew), and the evaluations stay
+    within ``max_evaluations``."""
+    scenario, model, mean, cov = _setup()
+    settings = LevelSettings(max_evaluations=30)
+    planner = LevelBasedPlanner(model, settings)
+    rng = np.random.default_rng(7)
+    for topology in (initial_topology(3, "string"), ((0,), (1, 2))):
+        start = rng.uniform(-0.8, 0.8, 6)
+        planner._controls = {topology: start}
+        u, cost, evaluations = planner._optimise(mean, cov, topology)
+        p = planner._parameters(mean, cov, topology)
+        assert np.abs(u).max() <= scenario.quadrotors.max_speed
+        assert cost == pytest.approx(float(planner.cost(u, p)), rel=1e-12)
+        assert cost < float(planner.cost(start, p))  # a random start is improved on
+        assert 1 < evaluations <= settings.max_evaluations
