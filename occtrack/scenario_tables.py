@@ -348,6 +348,11 @@ class PlannerSettings:
         "is a tenth of the trace at which the target counts as lost, 2 * 0.15^2 m^2",
         min=0.0,
     )
+    guard_occlusions: bool = setting(
+        True,
+        doc="the guard term's availabilities see the other quadrotors' shadows and the static occluders (true), "
+        "or the frusta alone (false; docs/planner.md); no-occlusion always uses the frusta",
+    )
     continuation: tuple[float, ...] = setting(
         (),
         unit="1/m",

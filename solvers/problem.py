@@ -128,12 +128,14 @@ class PlanningProblem:
 def guard_function(spec: ProblemSpec, gradient: bool = True) -> ca.Function:
     """SX function ``(mean, slope) -> miss`` (and, with ``gradient``, its gradient in the mean)
     of :func:`occtrack.objective.guard_miss` with the margin of ``spec.weights.guard_time`` at
-    the mean's target speed, over every occluder (the pruned planner uses it unpruned)."""
+    the mean's target speed, over every occluder (the pruned planner uses it unpruned), or through
+    the frusta alone without ``spec.occlusions`` or with ``weights.guard_occlusions`` false."""
     model = spec.model
     mean = ca.SX.sym("mean", model.layout.dim)
     slope = ca.SX.sym("slope")
     margin = guard_margin_of(model, mean, spec.weights.guard_time)
-    miss = guard_miss(model, guard_availabilities(model, mean, slope, margin, spec.occlusions))
+    occlusions = spec.occlusions and spec.weights.guard_occlusions
+    miss = guard_miss(model, guard_availabilities(model, mean, slope, margin, occlusions))
     outputs, names = ([miss, ca.gradient(miss, mean)], ["miss", "gradient"]) if gradient else ([miss], ["miss"])
     return ca.Function("guard", [mean, slope], outputs, ["mean", "slope"], names)
 

@@ -89,7 +89,11 @@ class StructuredProblem:
         if spec.weights.guard:
             self.guard_margin = float(guard_margin_of(model, self.mean0, spec.weights.guard_time))
             guarded = np.flatnonzero(target & (cameras[kept] < n))
-            self._build_groups(guarded, counts, np.full(len(kept), self.guard_margin), compiled, True)
+            through_shadows = spec.occlusions and spec.weights.guard_occlusions
+            guard_counts = counts if through_shadows else np.zeros_like(counts)  # frusta: no occluder slots
+            self._build_groups(
+                guarded, guard_counts, np.full(len(kept), self.guard_margin), compiled, True, through_shadows
+            )
         # Where each kernel output's adjoint goes in the flattened position table (row, axis).
         rows_of = [np.concatenate([g.cameras, g.bodies, g.occluders.ravel()]) for g in self.groups]
         rows_all = np.concatenate(rows_of) if rows_of else np.zeros(0, int)
@@ -113,15 +117,17 @@ class StructuredProblem:
         self._incidence[np.arange(len(first)), first] = 1.0
         self._incidence[np.arange(len(first)), second] = -1.0
 
-    def _build_groups(self, members, counts, margins, compiled: bool, guard: bool) -> None:
+    def _build_groups(
+        self, members, counts, margins, compiled: bool, guard: bool, occlusions: bool | None = None
+    ) -> None:
         """Kernel groups over the active measurements ``members`` (positions in the active set):
         one per camera model and occluder-slot count; ``guard``: availability kernels, into
-        :attr:`guard_groups`."""
+        :attr:`guard_groups`; ``occlusions`` (default the spec's): with the static occluders."""
         model, active, n, h = self.spec.model, self.active, self.n, self.h
         cameras, bodies = measurement_rows(model)
         kept = active.measurements
         offsets = self._offsets
-        specs, spec_of = measurement_specs(model, self.spec.occlusions)
+        specs, spec_of = measurement_specs(model, self.spec.occlusions if occlusions is None else occlusions)
         spec_of = spec_of[kept]
         members = np.asarray(members, dtype=int)
         grouping = [

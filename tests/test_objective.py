@@ -219,3 +219,49 @@ def test_the_guard_term_in_closed_form():
     shifted = availabilities(model, mean, 5.0, target_margin=0.3)
     target_rows = [k for k, m in enumerate(model.measurements) if m.body == TARGET and m.camera != GLOBAL_CAMERA]
     np.testing.assert_allclose([float(d) for d in deltas], [float(shifted[k]) for k in target_rows], rtol=1e-12)
+
+
+def test_the_guard_through_the_frusta_alone():
+    """``planner.guard_occlusions = false``: the CasADi cost is Eq. 6 with the guard's
+    availabilities through the frusta alone (computed here numerically, independently), it
+    differs from the guard through the shadows where a teammate hides the target, and the
+    structured evaluation has the same cost and gradient."""
+    from solvers.pruning import full_active_set
+    from solvers.structured import StructuredProblem
+
+    # Quadrotor 1 right above the target, quadrotor 0 above it: 0 sees the target only past 1's shadow.
+    scenario = scenario_from_mapping(
+        {
+            "quadrotors": {"count": 3, "initial_positions": [[0.0, 0.0, 2.6], [0.0, 0.02, 1.2], [1.5, -1.0, 2.0]]},
+            "planner": {"guard_occlusions": False},
+        }
+    )
+    spec = spec_from_scenario(scenario)
+    assert spec.weights.guard_occlusions is False
+    problem = planning_problem(spec)
+    model = spec.model
+    mean = np.zeros(model.layout.dim)
+    mean[:9] = np.asarray(scenario.quadrotors.start_positions()).ravel()
+    mean[9:13] = [0.0, 0.0, 0.4, 0.1]
+    cov = initial_covariance(model, scenario)
+    w = np.zeros(problem.n_controls)
+    controls = list(w.reshape(spec.horizon, -1))
+    sensing = availability_sensing(model, spec.weights, lambda x: availabilities(model, x, 5.0))
+
+    def guard(occlusions):
+        return lambda x: guard_miss(
+            model, guard_availabilities(model, x, 5.0, guard_margin_of(model, x, 0.5), occlusions=occlusions)
+        )
+
+    frusta = belief_space_cost(model, spec.weights, mean, cov, controls, sensing, guard(False))
+    shadows = belief_space_cost(model, spec.weights, mean, cov, controls, sensing, guard(True))
+    p = problem.parameters(mean, cov, 5.0)
+    assert float(problem.cost(w, p)) == pytest.approx(float(frusta.total), rel=1e-10)
+    assert float(shadows.total) > float(frusta.total) * (1 + 1e-3)  # the shadow hides it from camera 0
+    structured = StructuredProblem(spec, mean, cov, 5.0, 0.0, full_active_set(model))
+    rng = np.random.default_rng(11)
+    for trial in [w, *rng.uniform(-1, 1, (2, problem.n_controls))]:
+        f, g = problem.cost_and_gradient(trial, p)
+        f2, g2 = structured.cost_and_gradient(trial)
+        assert f2 == pytest.approx(float(f), rel=1e-10)
+        np.testing.assert_allclose(g2, np.asarray(g).ravel(), rtol=1e-8, atol=1e-8 * np.abs(g2).max())
