@@ -349,9 +349,9 @@ class PlannerSettings:
         min=0.0,
     )
     guard_occlusions: bool = setting(
-        True,
+        False,
         doc="the guard term's availabilities see the other quadrotors' shadows and the static occluders (true), "
-        "or the frusta alone (false; docs/planner.md); no-occlusion always uses the frusta",
+        "or the frusta alone (false: more accurate over 100 seeds per path, docs/planner.md)",
     )
     continuation: tuple[float, ...] = setting(
         (),

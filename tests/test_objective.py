@@ -180,9 +180,13 @@ def test_the_planners_casadi_cost_is_the_numeric_belief_space_cost(horizon):
             cov,
             controls,
             availability_sensing(model, spec.weights, lambda x: availabilities(model, x, 20.0)),
-            lambda x: guard_miss(model, guard_availabilities(model, x, 20.0, guard_margin_of(model, x, 0.5))),
+            lambda x: guard_miss(
+                model, guard_availabilities(model, x, 20.0, guard_margin_of(model, x, 0.5), occlusions=False)
+            ),
         )
-        assert spec.weights.guard == pytest.approx(1e6 * 0.0045) and spec.weights.guard_time == 0.5  # defaults
+        weights = spec.weights
+        assert weights.guard == pytest.approx(1e6 * 0.0045) and weights.guard_time == 0.5  # defaults
+        assert weights.guard_occlusions is False
         p = problem.parameters(mean, cov, 20.0)
         assert float(problem.cost(w, p)) == pytest.approx(float(terms.total), rel=1e-10)
         traces, collision, effort = problem.terms(w, p)
@@ -222,7 +226,7 @@ def test_the_guard_term_in_closed_form():
 
 
 def test_the_guard_through_the_frusta_alone():
-    """``planner.guard_occlusions = false``: the CasADi cost is Eq. 6 with the guard's
+    """``planner.guard_occlusions = false`` (the default): the CasADi cost is Eq. 6 with the guard's
     availabilities through the frusta alone (computed here numerically, independently), it
     differs from the guard through the shadows where a teammate hides the target, and the
     structured evaluation has the same cost and gradient."""
@@ -263,5 +267,26 @@ def test_the_guard_through_the_frusta_alone():
     for trial in [w, *rng.uniform(-1, 1, (2, problem.n_controls))]:
         f, g = problem.cost_and_gradient(trial, p)
         f2, g2 = structured.cost_and_gradient(trial)
+        assert f2 == pytest.approx(float(f), rel=1e-10)
+        np.testing.assert_allclose(g2, np.asarray(g).ravel(), rtol=1e-8, atol=1e-8 * np.abs(g2).max())
+
+
+def test_the_guard_through_the_shadows_is_the_same_in_the_structured_evaluation():
+    """``planner.guard_occlusions = true``: the structured evaluation's guard (availability
+    kernels with occluder slots) has the full problem's cost and gradient."""
+    from solvers.pruning import full_active_set
+    from solvers.structured import StructuredProblem
+
+    scenario = scenario_from_mapping({"quadrotors": {"count": 4}, "planner": {"guard_occlusions": True}})
+    spec = spec_from_scenario(scenario)
+    assert spec.weights.guard_occlusions is True
+    problem = planning_problem(spec)
+    rng = np.random.default_rng(12)
+    mean, cov = _belief(scenario, spec.model, rng)
+    structured = StructuredProblem(spec, mean, cov, 5.0, 0.0, full_active_set(spec.model))
+    p = problem.parameters(mean, cov, 5.0)
+    for w in rng.uniform(-1, 1, (3, problem.n_controls)):
+        f, g = problem.cost_and_gradient(w, p)
+        f2, g2 = structured.cost_and_gradient(w)
         assert f2 == pytest.approx(float(f), rel=1e-10)
         np.testing.assert_allclose(g2, np.asarray(g).ravel(), rtol=1e-8, atol=1e-8 * np.abs(g2).max())
