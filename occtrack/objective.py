@@ -35,7 +35,7 @@ class CostWeights:
     altitude: float = field(default=0.0, metadata={"unit": "1/m^2", "doc": "weight of altitude_penalty"})
     guard: float = field(default=0.0, metadata={"doc": "weight of guard_miss (cost units; 0: off)"})
     guard_time: float = field(default=0.0, metadata={"unit": "s", "doc": "guard_miss's margin time"})
-    guard_occlusions: bool = field(default=False, metadata={"doc": "guard availabilities through the shadows"})
+    guard_occlusions: bool = field(default=True, metadata={"doc": "guard availabilities through the shadows"})
 
     @classmethod
     def from_settings(cls, planner) -> CostWeights:
@@ -49,7 +49,7 @@ class CostWeights:
             planner.altitude_weight,
             guard,
             guard_time if guard > 0 else 0.0,
-            bool(getattr(planner, "guard_occlusions", False)),
+            bool(getattr(planner, "guard_occlusions", True)),
         )
 
 

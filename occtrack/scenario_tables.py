@@ -349,9 +349,7 @@ class PlannerSettings:
         min=0.0,
     )
     guard_occlusions: bool = setting(
-        False,
-        doc="the guard term's availabilities see the other quadrotors' shadows and the static occluders (true), "
-        "or the frusta alone (false: more accurate over 100 seeds per path, docs/planner.md)",
+        True, doc="the guard term's availabilities through the shadows and static occluders (true) or the frusta alone"
     )
     continuation: tuple[float, ...] = setting(
         (),

@@ -180,13 +180,11 @@ def test_the_planners_casadi_cost_is_the_numeric_belief_space_cost(horizon):
             cov,
             controls,
             availability_sensing(model, spec.weights, lambda x: availabilities(model, x, 20.0)),
-            lambda x: guard_miss(
-                model, guard_availabilities(model, x, 20.0, guard_margin_of(model, x, 0.5), occlusions=False)
-            ),
+            lambda x: guard_miss(model, guard_availabilities(model, x, 20.0, guard_margin_of(model, x, 0.5))),
         )
         weights = spec.weights
         assert weights.guard == pytest.approx(1e6 * 0.0045) and weights.guard_time == 0.5  # defaults
-        assert weights.guard_occlusions is False
+        assert weights.guard_occlusions is True
         p = problem.parameters(mean, cov, 20.0)
         assert float(problem.cost(w, p)) == pytest.approx(float(terms.total), rel=1e-10)
         traces, collision, effort = problem.terms(w, p)
@@ -226,7 +224,7 @@ def test_the_guard_term_in_closed_form():
 
 
 def test_the_guard_through_the_frusta_alone():
-    """``planner.guard_occlusions = false`` (the default): the CasADi cost is Eq. 6 with the guard's
+    """``planner.guard_occlusions = false``: the CasADi cost is Eq. 6 with the guard's
     availabilities through the frusta alone (computed here numerically, independently), it
     differs from the guard through the shadows where a teammate hides the target, and the
     structured evaluation has the same cost and gradient."""
@@ -272,7 +270,7 @@ def test_the_guard_through_the_frusta_alone():
 
 
 def test_the_guard_through_the_shadows_is_the_same_in_the_structured_evaluation():
-    """``planner.guard_occlusions = true``: the structured evaluation's guard (availability
+    """``planner.guard_occlusions = true`` (the default): the structured evaluation's guard (availability
     kernels with occluder slots) has the full problem's cost and gradient."""
     from solvers.pruning import full_active_set
     from solvers.structured import StructuredProblem
