@@ -39,8 +39,8 @@ class CostWeights:
 
     @classmethod
     def from_settings(cls, planner) -> CostWeights:
-        guard_time = getattr(planner, "guard_time", 0.0)
-        guard = planner.alpha * getattr(planner, "guard_weight", 0.0) if guard_time > 0 else 0.0
+        guard_time = planner.guard_time
+        guard = planner.alpha * planner.guard_weight if guard_time > 0 else 0.0
         return cls(
             planner.alpha,
             planner.beta,
@@ -49,7 +49,7 @@ class CostWeights:
             planner.altitude_weight,
             guard,
             guard_time if guard > 0 else 0.0,
-            bool(getattr(planner, "guard_occlusions", True)),
+            planner.guard_occlusions,
         )
 
 

@@ -44,6 +44,11 @@ class ProblemSpec:
     weights: CostWeights
     occlusions: bool = True
 
+    @property
+    def guard_occlusions(self) -> bool:
+        """Whether the guard term's availabilities see the shadows (the planner's and the setting's)."""
+        return self.occlusions and self.weights.guard_occlusions
+
 
 class PlanningProblem:
     """CasADi functions ``cost(w, p)``, ``cost_and_gradient(w, p)`` and ``terms(w, p)``.
@@ -134,8 +139,7 @@ def guard_function(spec: ProblemSpec, gradient: bool = True) -> ca.Function:
     mean = ca.SX.sym("mean", model.layout.dim)
     slope = ca.SX.sym("slope")
     margin = guard_margin_of(model, mean, spec.weights.guard_time)
-    occlusions = spec.occlusions and spec.weights.guard_occlusions
-    miss = guard_miss(model, guard_availabilities(model, mean, slope, margin, occlusions))
+    miss = guard_miss(model, guard_availabilities(model, mean, slope, margin, spec.guard_occlusions))
     outputs, names = ([miss, ca.gradient(miss, mean)], ["miss", "gradient"]) if gradient else ([miss], ["miss"])
     return ca.Function("guard", [mean, slope], outputs, ["mean", "slope"], names)
 

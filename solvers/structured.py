@@ -89,7 +89,7 @@ class StructuredProblem:
         if spec.weights.guard:
             self.guard_margin = float(guard_margin_of(model, self.mean0, spec.weights.guard_time))
             guarded = np.flatnonzero(target & (cameras[kept] < n))
-            through_shadows = spec.occlusions and spec.weights.guard_occlusions
+            through_shadows = spec.guard_occlusions
             guard_counts = counts if through_shadows else np.zeros_like(counts)  # frusta: no occluder slots
             self._build_groups(
                 guarded, guard_counts, np.full(len(kept), self.guard_margin), compiled, True, through_shadows
