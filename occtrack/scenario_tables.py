@@ -397,3 +397,11 @@ class PlannerSettings:
         min=0,
         max=1000,
     )
+    best_response_iterations: int = setting(
+        2,
+        doc="decentralised: most SQP iterations of one quadrotor's best response in a round (an inexact best "
+        "response, warm-started from the last; cheaper per quadrotor); 0: up to the SQP's own limit and "
+        "tolerances (docs/planner.md)",
+        min=0,
+        max=1000,
+    )

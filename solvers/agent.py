@@ -19,6 +19,7 @@ Warm start: the agent's own previous plan shifted by one step, as in the joint m
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Protocol
 
@@ -135,9 +136,7 @@ def make_agent_planner(scenario, agent: int, links: PlanLinks, rounds: int | Non
 
     settings = scenario.planner
     options = DecentralisedOptions.from_settings(settings)
-    options = DecentralisedOptions(
-        rounds=options.rounds if rounds is None else rounds, order=RoundOrder.JACOBI, exchange=options.exchange
-    )
+    options = dataclasses.replace(options, rounds=options.rounds if rounds is None else rounds, order=RoundOrder.JACOBI)
     core = DecentralisedPlanner(
         "decentralised",
         spec_from_scenario(scenario),

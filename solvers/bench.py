@@ -259,12 +259,14 @@ def bench_decentralised(
     pruning="off",
     layout: Layout = Layout.AUTO,
     subproblem: str = "embed",
+    iterations: int | None = None,
 ) -> dict:
     """The same closed loop as :func:`record_cases` with :class:`solvers.decentralised.DecentralisedPlanner`
     (``rounds`` Gauss-Seidel rounds, no plan loss): each quadrotor's own planning time per step
     (its set-up and best responses, ``PlanStats.agent_solve_ms``; its CPU time too), over all steps and agents
     (median) and of the slowest agent per step (median over steps), and the whole team's step
-    when all agents run in one process."""
+    when all agents run in one process. ``iterations``: most SQP iterations of one best response
+    (0: the SQP's limit; None: the scenario's ``planner.best_response_iterations``)."""
     from occtrack.sim.run import planner_rng, simulate
     from solvers.decentralised import DecentralisedOptions, DecentralisedPlanner
     from solvers.mpc import PlannerOptions
@@ -277,7 +279,11 @@ def bench_decentralised(
         scenario.planner.availability_slope,
         0.0,
         PlannerOptions(pruning=pruning),
-        DecentralisedOptions(rounds=rounds, subproblem=subproblem),
+        DecentralisedOptions(
+            rounds=rounds,
+            subproblem=subproblem,
+            max_iterations=(scenario.planner.best_response_iterations if iterations is None else iterations) or None,
+        ),
         planner_rng(seed),
     )
     cpu: list[np.ndarray] = []
@@ -294,6 +300,7 @@ def bench_decentralised(
     return {
         "decentralised_agent_cpu_ms_median": float(np.median(cpu)),
         "decentralised_rounds": rounds,
+        "decentralised_best_response_iterations": planner.settings.max_iterations or 0,
         "decentralised_subproblem": str(subproblem),
         "decentralised_agent_ms_median": float(np.median(agents)),
         "decentralised_slowest_agent_ms_median": float(np.median(agents.max(axis=1))),
@@ -325,7 +332,8 @@ def format_row(row: dict) -> str:
         )
     if "decentralised_agent_ms_median" in row:
         text += (
-            f"\n          decentralised K={row['decentralised_rounds']}: per agent "
+            f"\n          decentralised K={row['decentralised_rounds']}, "
+            f"{row.get('decentralised_best_response_iterations') or 'up to the SQP limit of'} iterations: per agent "
             f"{row['decentralised_agent_ms_median']:8.2f} ms (x{row['decentralised_agent_time_ratio']:.2f} of the "
             f"centralised step), cpu {row['decentralised_agent_cpu_ms_median']:8.2f} ms "
             f"(x{row['decentralised_agent_cpu_ratio']:.2f}), slowest agent "

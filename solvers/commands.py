@@ -57,6 +57,14 @@ def register(subparsers) -> None:
         "--rounds", type=int, default=2, help="best-response rounds of --decentralised, >= 1 (default 2)"
     )
     planner.add_argument(
+        "--best-response-iterations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="most SQP iterations of one best response of --decentralised, >= 0; 0: the SQP's own limit "
+        "(default: the scenarios' planner.best_response_iterations)",
+    )
+    planner.add_argument(
         "--subproblem",
         choices=("embed", "bounds"),
         default="embed",
@@ -91,6 +99,9 @@ def run_bench_planner(args: argparse.Namespace) -> int:
     rounds, subproblem = getattr(args, "rounds", 2), getattr(args, "subproblem", "embed")
     if not 1 <= rounds <= 100:
         raise InputError(f"--rounds: must be in [1, 100], got {rounds}")
+    iterations = getattr(args, "best_response_iterations", None)
+    if iterations is not None and not 0 <= iterations <= 1000:
+        raise InputError(f"--best-response-iterations: must be in [0, 1000], got {iterations}")
     rows = []
     for n in sizes:
         row = bench_team(n, args.horizon, args.steps, args.seed, references, args.pruning, args.layout)
@@ -99,7 +110,7 @@ def run_bench_planner(args: argparse.Namespace) -> int:
 
             row.update(
                 bench_decentralised(
-                    n, args.horizon, args.steps, args.seed, rounds, row["pruning"], args.layout, subproblem
+                    n, args.horizon, args.steps, args.seed, rounds, row["pruning"], args.layout, subproblem, iterations
                 )
             )
             row["decentralised_agent_time_ratio"] = row["decentralised_agent_ms_median"] / row["step_ms_median"]

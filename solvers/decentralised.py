@@ -95,11 +95,13 @@ class DecentralisedOptions:
 
     @classmethod
     def from_settings(cls, planner) -> DecentralisedOptions:
-        """From a scenario's ``[planner]`` table (``rounds``, ``round_order``, ``plan_loss``, ``plan_delay``)."""
+        """From a scenario's ``[planner]`` table (``rounds``, ``round_order``, ``plan_loss``, ``plan_delay``,
+        ``best_response_iterations``)."""
         return cls(
             rounds=planner.rounds,
             order=RoundOrder(planner.round_order),
             exchange=ExchangeSettings(loss=planner.plan_loss, delay=planner.plan_delay),
+            max_iterations=planner.best_response_iterations or None,
         )
 
 

@@ -176,6 +176,10 @@ def test_registered_and_wrapped_by_the_recovery_search():
     assert planner.name == "decentralised" and planner.reports_agent_times
     settings = planner.inner.settings
     assert (settings.rounds, settings.order, settings.exchange) == (2, RoundOrder.GAUSS_SEIDEL, ExchangeSettings())
+    assert settings.max_iterations == 2  # planner.best_response_iterations
+    exact = scenario.replace(planner=dataclasses.replace(scenario.planner, best_response_iterations=0))
+    exact_planner = make_planner("decentralised", exact, TeamModel.from_scenario(exact), np.random.default_rng(0))
+    assert exact_planner.inner.settings.max_iterations is None  # 0: the SQP's own limit
 
 
 def _header_and_rows(path):
@@ -187,8 +191,14 @@ def _header_and_rows(path):
 def test_simulate_writes_per_agent_solve_times(tmp_path):
     out = tmp_path / "dec"
     argv = ["simulate", "figure8", "--method", "decentralised", "--steps", "4", "--quiet", "--out", str(out)]
-    assert main([*argv, "--rounds", "1", "--plan-loss", "0.3", "--plan-delay", "1"]) == 0
+    assert (
+        main([*argv, "--rounds", "1", "--plan-loss", "0.3", "--plan-delay", "1", "--best-response-iterations", "3"])
+        == 0
+    )
     header, rows = _header_and_rows(out / "run_0.csv")
+    iterations = rows[:, header.index("iterations")] if "iterations" in header else None
+    if iterations is not None:  # one round of at most 3 SQP iterations per agent
+        assert np.all(iterations <= 3)
     assert header[-4:] == ["solve_ms", "solve_ms_q0", "solve_ms_q1", "solve_ms_q2"]
     agents = rows[:, -3:]
     assert np.all(agents > 0)
@@ -212,6 +222,11 @@ def test_simulate_writes_per_agent_solve_times(tmp_path):
         (["--plan-delay", "-1"], "--plan-delay: must be in [0, 1000], got -1"),
         (["--plan-delay", "0.5"], "--plan-delay: expected an integer, got '0.5'"),
         (["--method", "ours", "--rounds", "2"], "--rounds: only with --method decentralised (method is 'ours')"),
+        (["--best-response-iterations", "-1"], "--best-response-iterations: must be in [0, 1000], got -1"),
+        (
+            ["--method", "ours", "--best-response-iterations", "3"],
+            "--best-response-iterations: only with --method decentralised (method is 'ours')",
+        ),
     ],
 )
 def test_bad_team_options_are_refused_in_one_line(tmp_path, capsys, options, message):
@@ -282,6 +297,10 @@ def test_experiment_command_writes_every_cell(tmp_path):
         (["experiment", "decentralised", "--teams", "0"], "--teams: expected positive integers, got '0'"),
         (["experiment", "decentralised", "--runs", "0"], "--runs, --workers and --steps: must be >= 1"),
         (["bench", "planner", "--decentralised", "--rounds", "0"], "--rounds: must be in [1, 100], got 0"),
+        (
+            ["bench", "planner", "--decentralised", "--best-response-iterations", "-2"],
+            "--best-response-iterations: must be in [0, 1000], got -2",
+        ),
     ],
 )
 def test_experiment_and_bench_options_are_checked(tmp_path, capsys, argv, message):
@@ -295,9 +314,10 @@ def test_bench_reports_each_agents_step_against_the_centralised_one(tmp_path):
 
     path = tmp_path / "bench.json"
     argv = ["bench", "planner", "--quads", "2", "--steps", "3", "--reference", "none", "--decentralised"]
-    assert main([*argv, "--rounds", "1", "--json", str(path)]) == 0
+    assert main([*argv, "--rounds", "1", "--best-response-iterations", "1", "--json", str(path)]) == 0
     (row,) = json.loads(path.read_text())["results"]
     assert (row["decentralised_rounds"], row["decentralised_subproblem"]) == (1, "embed")
+    assert row["decentralised_best_response_iterations"] == 1
     assert row["decentralised_agent_time_ratio"] == pytest.approx(
         row["decentralised_agent_ms_median"] / row["step_ms_median"]
     )

@@ -91,6 +91,13 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="steps, >= 0, before an announced plan reaches the teammates (default: planner.plan_delay)",
     )
     team.add_argument(
+        "--best-response-iterations",
+        default=None,
+        metavar="N",
+        help="most SQP iterations of one best response, >= 0; 0: the SQP's own limit (default: "
+        "planner.best_response_iterations)",
+    )
+    team.add_argument(
         "--agents",
         default=None,
         metavar="TEAM",
@@ -160,12 +167,13 @@ TEAM_OPTIONS = (
     ("--rounds", "rounds", int, 1, 100),
     ("--plan-loss", "plan_loss", float, 0.0, 1.0),
     ("--plan-delay", "plan_delay", int, 0, 1000),
+    ("--best-response-iterations", "best_response_iterations", int, 0, 1000),
 )
 
 
 def with_team_options(scenario, method: str, args: argparse.Namespace):
-    """``scenario`` with the given --rounds, --plan-loss and --plan-delay in its ``[planner]``
-    table; an :class:`InputError` naming the option for a bad value or another method."""
+    """``scenario`` with the given options of :data:`TEAM_OPTIONS` in its ``[planner]`` table;
+    an :class:`InputError` naming the option for a bad value or another method."""
     import dataclasses
     import math
 
