@@ -1,6 +1,9 @@
 """The tables of a scenario file (Hausman et al. 2016, Sec. IV): ``[camera]``,
 ``[global_camera]``, ``[quadrotors]``, ``[target]``, ``[tracking]`` and ``[planner]``, one frozen
-settings class each (units in the field docs; read and checked by :mod:`occtrack.scenario`)."""
+settings class each (units in the field docs; read and checked by :mod:`occtrack.scenario`).
+
+Over 400 lines: declarations only, one field per scenario key with its unit, bounds and doc
+(``docs/scenarios.md`` is generated from them); the ``[planner]`` table alone has twenty-one."""
 
 from __future__ import annotations
 
