@@ -52,6 +52,27 @@ def test_fig7_compares_with_and_without_occlusions(tmp_path):
     assert {label.split("/")[1] for label in payload["cells"]} == {"ours", "no-occlusion"}
 
 
+def test_set_overrides_every_scenario_of_the_paper_experiments(tmp_path, capsys):
+    from occtrack.experiments.planner_paper import ExperimentOptions, _scenario
+
+    paper = (("planner.guard_time", 0.0), ("planner.visibility_margin_time", 0.0), ("target.adapt_accel", False))
+    scenario = _scenario("spiral", ExperimentOptions(overrides=paper, pruning="off"))
+    assert (scenario.planner.guard_time, scenario.planner.visibility_margin_time) == (0.0, 0.0)
+    assert scenario.target.adapt_accel is False and scenario.planner.pruning == "off"
+    assert scenario.trajectory.kind == "spiral"
+    out = tmp_path / "f7"
+    argv = ["experiment", "fig7", "--runs", "1", "--steps", "2", "--workers", "1", "--out", str(out), "--quiet"]
+    assert main([*argv, "--set", "planner.guard_time=0", "--set", "target.adapt_accel=false"]) == 0
+    payload = json.loads((out / "fig7.json").read_text())
+    assert payload["overrides"] == {"planner.guard_time": 0, "target.adapt_accel": False}
+    assert "`planner.guard_time = 0`" in (out / "fig7.md").read_text()
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["experiment", "fig4", "--set", "planner.guard_time=-1", "--out", str(bad)]) == 2
+    assert capsys.readouterr().err.strip().endswith("planner.guard_time: must be >= 0.0 s, got -1")
+    assert not bad.exists()
+
+
 def test_unknown_method_is_rejected(tmp_path, capsys):
     assert main(["experiment", "table1", "--methods", "ours,nope", "--out", str(tmp_path)]) == 2
     assert "--methods" in capsys.readouterr().err

@@ -37,6 +37,7 @@ def register(subparsers) -> None:
         _overwrite_option(sub)
         sub.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
         quiet_option(sub)
+        _set_option(sub)
         if name == "table1":
             sub.add_argument(
                 "--samples",
@@ -184,7 +185,13 @@ def _register_robustness(names) -> None:
         default="ours,no-occlusion,random,lattice,level-based,chain,hover",
         help="comma-separated planners (default ours,no-occlusion,random,lattice,level-based,chain,hover)",
     )
-    sub.add_argument(
+    _set_option(sub)
+    quiet_option(sub)
+    sub.set_defaults(handler=run_robustness_experiment)
+
+
+def _set_option(parser) -> None:
+    parser.add_argument(
         "--set",
         action="append",
         default=[],
@@ -192,8 +199,6 @@ def _register_robustness(names) -> None:
         help="set a scenario key in every scenario, TOML value, e.g. planner.visibility_margin_time=0.3 "
         "(repeatable; default none)",
     )
-    quiet_option(sub)
-    sub.set_defaults(handler=run_robustness_experiment)
 
 
 def _overwrite_option(parser) -> None:
@@ -275,7 +280,11 @@ def run_experiment(args: argparse.Namespace) -> int:
         samples=getattr(args, "samples", None),
         quiet=args.quiet,
         pruning=getattr(args, "pruning", None),
+        overrides=parse_overrides(args.set),
     )
+    from occtrack.experiments.planner_paper import check_overrides
+
+    check_overrides(args.experiment_name, options)  # refuse a bad key before any work
     kwargs = {}
     if args.experiment_name == "table1":
         from occtrack.sim.planner_registry import planner_factories, planner_names

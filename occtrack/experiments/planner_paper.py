@@ -34,6 +34,22 @@ class ExperimentOptions:
     samples: int | None = None  # None: calibrated to the SQP's step time
     quiet: bool = False
     pruning: str | None = None  # planner.pruning of every scenario (on, off, auto); None: the scenario's
+    #: Dotted scenario keys set in every scenario (``--set``), e.g. ``("planner.guard_time", 0.0)``.
+    overrides: tuple[tuple[str, object], ...] = ()
+
+
+def _scenario(name: str, options: ExperimentOptions):
+    """The shipped scenario ``name`` with ``options``' pruning and ``--set`` overrides."""
+    from occtrack.experiments.robustness import with_overrides
+
+    return with_overrides(with_pruning(load_scenario(name), options.pruning), options.overrides)
+
+
+def _settings_line(options: ExperimentOptions) -> list[str]:
+    """A Markdown line naming the ``--set`` overrides, if any."""
+    if not options.overrides:
+        return []
+    return ["", "Scenario keys set in every cell: " + ", ".join(f"`{k} = {v!r}`" for k, v in options.overrides) + "."]
 
 
 def _grid(groups: dict[str, tuple], options: ExperimentOptions) -> dict[str, list]:
@@ -111,7 +127,7 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
     """Table I: 3 quadrotors x trajectories x methods: mean and max tracking error with 95 %
     intervals, mean squared error, mean target covariance trace, the paper's values, and the
     paired per-seed difference of ``ours`` against every other method."""
-    scenarios = {name: with_pruning(load_scenario(name), options.pruning) for name in trajectories}
+    scenarios = {name: _scenario(name, options) for name in trajectories}
     samples = options.samples
     sqp_ms = None
     if samples is None and any(m in ("random", "lattice") for m in methods):
@@ -140,6 +156,7 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
         + (f" (calibrated to the SQP's median step of {sqp_ms:.1f} ms)" if sqp_ms else "")
         + ". `hover` (no control) shows how hard each trajectory is; `random_walk_persistent` is not in "
         "the paper. Paper values are mean ± std over its 10 runs.",
+        *_settings_line(options),
         "",
         "| trajectory | metric | " + " | ".join(methods) + " |",
         "| --- | --- | " + " | ".join("---" for _ in methods) + " |",
@@ -176,6 +193,7 @@ def table1(out: Path, options: ExperimentOptions, methods=TABLE1_METHODS, trajec
         "sqp_ms_calibration": sqp_ms,
         "cells": summary,
         "paired_mean_error_m": paired,
+        "overrides": dict(options.overrides),
         "paper": TABLE1,
         "figures": figures,
     }
@@ -232,9 +250,10 @@ def plot_level_topology(scenario, seed: int, path: Path) -> Path:
     return path
 
 
-def _simple_table(title: str, summary: dict) -> str:
+def _simple_table(title: str, summary: dict, options: ExperimentOptions) -> str:
     lines = [
         f"# {title}",
+        *_settings_line(options),
         "",
         "| cell | mean error (m) | max error (m) | mean tr(Sigma_target) (m^2) | step (ms) |",
         "| --- | --- | --- | --- | --- |",
@@ -251,7 +270,7 @@ def _simple_table(title: str, summary: dict) -> str:
 def _variants(
     name: str, base: str, variants: dict[str, dict], method: str, out: Path, options: ExperimentOptions, title: str
 ) -> dict:
-    base_mapping = scenario_to_mapping(load_scenario(base))
+    base_mapping = scenario_to_mapping(_scenario(base, options))
     groups, labelled = {}, {}
     for label, change in variants.items():
         mapping = _merge(base_mapping, change)
@@ -261,8 +280,14 @@ def _variants(
     grouped = _grid(groups, options)
     summary = _summaries(grouped)
     figures = _figures(out, name, grouped, labelled, {"all": list(variants)})
-    payload = {"experiment": name, "method": method, "cells": summary, "figures": figures}
-    _write(out, name, payload, _simple_table(title, summary))
+    payload = {
+        "experiment": name,
+        "method": method,
+        "cells": summary,
+        "figures": figures,
+        "overrides": dict(options.overrides),
+    }
+    _write(out, name, payload, _simple_table(title, summary, options))
     return payload
 
 
@@ -292,7 +317,7 @@ def fig6(out: Path, options: ExperimentOptions, teams=(1, 3, 5)) -> dict:
 
 def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> dict:
     """Fig. 7: with and without occlusion reasoning on the three trajectories."""
-    scenarios = {name: load_scenario(name) for name in trajectories}
+    scenarios = {name: _scenario(name, options) for name in trajectories}
     groups = {f"{t}/{m}": (scenarios[t], m) for t in trajectories for m in ("no-occlusion", "ours")}
     grouped = _grid(groups, options)
     summary = _summaries(grouped)
@@ -303,9 +328,24 @@ def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> di
         {label: scenarios[label.split("/")[0]] for label in groups},
         {t: [f"{t}/no-occlusion", f"{t}/ours"] for t in trajectories},
     )
-    payload = {"experiment": "fig7", "cells": summary, "figures": figures}
-    _write(out, "fig7", payload, _simple_table("Fig. 7: with and without occlusion reasoning, 3 quadrotors", summary))
+    payload = {"experiment": "fig7", "cells": summary, "figures": figures, "overrides": dict(options.overrides)}
+    title = "Fig. 7: with and without occlusion reasoning, 3 quadrotors"
+    _write(out, "fig7", payload, _simple_table(title, summary, options))
     return payload
 
 
 EXPERIMENTS = {"table1": table1, "fig4": fig4, "fig6": fig6, "fig7": fig7}
+#: The shipped scenarios each experiment starts from.
+EXPERIMENT_SCENARIOS = {
+    "table1": TABLE1_TRAJECTORIES,
+    "fig4": ("figure8",),
+    "fig6": ("figure8",),
+    "fig7": TRAJECTORIES,
+}
+
+
+def check_overrides(name: str, options: ExperimentOptions) -> None:
+    """Apply ``options``' overrides to every scenario of experiment ``name``: an
+    :class:`occtrack.errors.InputError` naming the key for a bad one, before any run."""
+    for scenario in EXPERIMENT_SCENARIOS[name]:
+        _scenario(scenario, options)
