@@ -4,6 +4,8 @@ produce at full size are in the closing notes, not asserted here)."""
 import json
 from pathlib import Path
 
+import pytest
+
 from occtrack.cli import main
 
 
@@ -46,10 +48,17 @@ def test_table1_writes_json_markdown_and_figures(tmp_path, capsys):
 def test_fig7_compares_with_and_without_occlusions(tmp_path):
     out = tmp_path / "f7"
     assert (
-        main(["experiment", "fig7", "--runs", "1", "--steps", "3", "--workers", "1", "--out", str(out), "--quiet"]) == 0
+        main(["experiment", "fig7", "--runs", "2", "--steps", "3", "--workers", "1", "--out", str(out), "--quiet"]) == 0
     )
     payload = json.loads((out / "fig7.json").read_text())
     assert {label.split("/")[1] for label in payload["cells"]} == {"ours", "no-occlusion"}
+    paired = payload["paired_mean_error_m"]
+    assert set(paired) == {f"{t}/ours − {t}/no-occlusion" for t in ("figure8", "spiral", "random_walk")}
+    cells = payload["cells"]
+    for t in ("figure8", "spiral", "random_walk"):
+        ours, other = ([r["mean_error_m"] for r in cells[f"{t}/{m}"]["runs"]] for m in ("ours", "no-occlusion"))
+        assert paired[f"{t}/ours − {t}/no-occlusion"]["mean"] == pytest.approx(sum(ours) / 2 - sum(other) / 2)
+    assert "| figure8/ours − figure8/no-occlusion |" in (out / "fig7.md").read_text()
 
 
 def test_set_overrides_every_scenario_of_the_paper_experiments(tmp_path, capsys):

@@ -267,8 +267,29 @@ def _simple_table(title: str, summary: dict, options: ExperimentOptions) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_cells(summary: dict, pairs: list[tuple[str, str]]) -> dict[str, dict]:
+    """Per pair ``(a, b)`` of cells, the paired per-seed difference of their mean errors, ``a - b``."""
+
+    def per_seed(label):
+        return [r["mean_error_m"] for r in sorted(summary[label]["runs"], key=lambda r: r["seed"])]
+
+    return {f"{a} − {b}": paired_difference(per_seed(a), per_seed(b)) for a, b in pairs}
+
+
+def _paired_lines(paired: dict[str, dict]) -> list[str]:
+    lines = ["", "| comparison | mean error, paired per seed (m) [95 % interval] |", "| --- | --- |"]
+    return lines + [f"| {label} | {_paired_text(result)} |" for label, result in paired.items()]
+
+
 def _variants(
-    name: str, base: str, variants: dict[str, dict], method: str, out: Path, options: ExperimentOptions, title: str
+    name: str,
+    base: str,
+    variants: dict[str, dict],
+    method: str,
+    out: Path,
+    options: ExperimentOptions,
+    title: str,
+    pairs: list[tuple[str, str]],
 ) -> dict:
     base_mapping = scenario_to_mapping(_scenario(base, options))
     groups, labelled = {}, {}
@@ -280,14 +301,17 @@ def _variants(
     grouped = _grid(groups, options)
     summary = _summaries(grouped)
     figures = _figures(out, name, grouped, labelled, {"all": list(variants)})
+    paired = paired_cells(summary, pairs)
     payload = {
         "experiment": name,
         "method": method,
         "cells": summary,
+        "paired_mean_error_m": paired,
         "figures": figures,
         "overrides": dict(options.overrides),
     }
-    _write(out, name, payload, _simple_table(title, summary, options))
+    markdown = _simple_table(title, summary, options) + "\n".join(_paired_lines(paired)) + "\n"
+    _write(out, name, payload, markdown)
     return payload
 
 
@@ -302,17 +326,23 @@ def _merge(base: dict, change: dict) -> dict:
 
 
 def fig4(out: Path, options: ExperimentOptions, horizons=(2, 5, 10)) -> dict:
-    """Fig. 4: horizons 2, 5 and 10 on the figure eight with 3 quadrotors."""
+    """Fig. 4: horizons 2, 5 and 10 on the figure eight with 3 quadrotors; each horizon against
+    the first, paired per seed."""
     variants = {f"h={h}": {"planner": {"horizon": h}} for h in horizons}
-    return _variants(
-        "fig4", "figure8", variants, "ours", out, options, "Fig. 4: time horizons, figure eight, 3 quadrotors"
-    )
+    labels = list(variants)
+    pairs = [(label, labels[0]) for label in labels[1:]]
+    title = "Fig. 4: time horizons, figure eight, 3 quadrotors"
+    return _variants("fig4", "figure8", variants, "ours", out, options, title, pairs)
 
 
 def fig6(out: Path, options: ExperimentOptions, teams=(1, 3, 5)) -> dict:
-    """Fig. 6: 1, 3 and 5 quadrotors on the figure eight (default start layout)."""
+    """Fig. 6: 1, 3 and 5 quadrotors on the figure eight (default start layout); each team against
+    the next smaller, paired per seed."""
     variants = {f"n={n}": {"quadrotors": {"count": n, "initial_positions": []}} for n in teams}
-    return _variants("fig6", "figure8", variants, "ours", out, options, "Fig. 6: number of quadrotors, figure eight")
+    labels = list(variants)
+    pairs = list(zip(labels[1:], labels[:-1], strict=True))
+    title = "Fig. 6: number of quadrotors, figure eight"
+    return _variants("fig6", "figure8", variants, "ours", out, options, title, pairs)
 
 
 def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> dict:
@@ -328,9 +358,16 @@ def fig7(out: Path, options: ExperimentOptions, trajectories=TRAJECTORIES) -> di
         {label: scenarios[label.split("/")[0]] for label in groups},
         {t: [f"{t}/no-occlusion", f"{t}/ours"] for t in trajectories},
     )
-    payload = {"experiment": "fig7", "cells": summary, "figures": figures, "overrides": dict(options.overrides)}
+    paired = paired_cells(summary, [(f"{t}/ours", f"{t}/no-occlusion") for t in trajectories])
+    payload = {
+        "experiment": "fig7",
+        "cells": summary,
+        "paired_mean_error_m": paired,
+        "figures": figures,
+        "overrides": dict(options.overrides),
+    }
     title = "Fig. 7: with and without occlusion reasoning, 3 quadrotors"
-    _write(out, "fig7", payload, _simple_table(title, summary, options))
+    _write(out, "fig7", payload, _simple_table(title, summary, options) + "\n".join(_paired_lines(paired)) + "\n")
     return payload
 
 
