@@ -20,12 +20,12 @@ from typing import Any
 
 from occtrack.config import describe, from_mapping, setting, to_mapping
 from occtrack.errors import InputError
+from occtrack.scenario_planner import PlannerSettings
 from occtrack.scenario_tables import (  # noqa: F401  (re-exported: a scenario's vocabulary)
     CameraOverride,
     CameraSettings,
     GlobalCameraSettings,
     OccluderSettings,
-    PlannerSettings,
     QuadrotorSettings,
     TargetSettings,
     TrackingSettings,

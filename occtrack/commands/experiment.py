@@ -252,7 +252,7 @@ def run_robustness_experiment(args: argparse.Namespace) -> int:
     for method in methods:
         check_planner_name(method, "--methods")
     overrides = parse_overrides(args.set)
-    from occtrack.experiments.robustness import with_overrides
+    from occtrack.experiments.planner_runs import with_overrides
 
     for trajectory in trajectories:
         with_overrides(load_scenario(trajectory), overrides)  # refuse a bad key before any work

@@ -15,7 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from occtrack.experiments.paper_values import TABLE1
-from occtrack.experiments.planner_runs import Cell, calibrate_samples, run_grid, with_pruning, with_samples
+from occtrack.experiments.planner_runs import (
+    Cell,
+    calibrate_samples,
+    run_grid,
+    with_overrides,
+    with_pruning,
+    with_samples,
+)
 from occtrack.experiments.statistics import confidence_interval, paired_difference
 from occtrack.metrics import run_metrics, summarize
 from occtrack.scenario import load_scenario, scenario_from_mapping, scenario_to_mapping
@@ -40,8 +47,6 @@ class ExperimentOptions:
 
 def _scenario(name: str, options: ExperimentOptions):
     """The shipped scenario ``name`` with ``options``' pruning and ``--set`` overrides."""
-    from occtrack.experiments.robustness import with_overrides
-
     return with_overrides(with_pruning(load_scenario(name), options.pruning), options.overrides)
 
 

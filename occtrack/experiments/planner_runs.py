@@ -98,6 +98,22 @@ def with_pruning(scenario: Scenario, pruning: str | None) -> Scenario:
     return scenario.replace(planner=dataclasses.replace(scenario.planner, pruning=pruning))
 
 
+def with_overrides(scenario, overrides):
+    """``scenario`` with the dotted keys of ``overrides`` set (validated like a scenario file)."""
+    from occtrack.scenario import scenario_from_mapping, scenario_to_mapping
+
+    if not overrides:
+        return scenario
+    mapping = scenario_to_mapping(scenario)
+    for key, value in overrides:
+        table, _, name = key.rpartition(".")
+        target = mapping
+        for part in table.split(".") if table else []:
+            target = target.setdefault(part, {})
+        target[name] = value
+    return scenario_from_mapping(mapping)
+
+
 def with_samples(scenario: Scenario, samples: int) -> Scenario:
     """``scenario`` with ``planner.samples`` set to ``samples``."""
     import dataclasses

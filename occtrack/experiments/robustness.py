@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from occtrack.experiments.planner_runs import with_overrides
 from occtrack.experiments.statistics import confidence_interval
 
 ROBUSTNESS_TRAJECTORIES = ("figure8", "spiral", "figure8_fast", "zigzag")
@@ -48,22 +49,6 @@ class RobustnessOptions:
     methods: tuple[str, ...] = ROBUSTNESS_METHODS
     #: Scenario keys set in every scenario: ``(("planner.visibility_margin_time", 0.3), ...)``.
     overrides: tuple[tuple[str, object], ...] = ()
-
-
-def with_overrides(scenario, overrides):
-    """``scenario`` with the dotted keys of ``overrides`` set (validated like a scenario file)."""
-    from occtrack.scenario import scenario_from_mapping, scenario_to_mapping
-
-    if not overrides:
-        return scenario
-    mapping = scenario_to_mapping(scenario)
-    for key, value in overrides:
-        table, _, name = key.rpartition(".")
-        target = mapping
-        for part in table.split(".") if table else []:
-            target = target.setdefault(part, {})
-        target[name] = value
-    return scenario_from_mapping(mapping)
 
 
 def run_one(task: tuple) -> dict:
